@@ -39,8 +39,10 @@ def test_sim_mount_lag_and_localisation(sim_run):
     mount = laser_mount_pose2d(reader.config)
     assert fe.laser_in_base.as_array() == pytest.approx(mount.as_array())  # from /tf_static
     scans = truth.stamps_ns.tolist()
-    # one scan of lag: a step for every scan but the first and the last, in order, with its scan's pose
-    assert [s.stamp_ns for s in steps] == scans[1:-1]
+    # one scan of lag: a step for every scan but the last, in order, with its scan's pose; the first scan's
+    # motion is unknown (no scan before it), every later one's is known (every pose is trusted here)
+    assert [s.stamp_ns for s in steps] == scans[:-1]
+    assert [s.motion_known for s in steps] == [False] + [True] * (len(steps) - 1)
     assert all(isinstance(s, FrontEndStep) and s.moving_mask.shape == (s.scan.n_beams,) for s in steps)
     est = fe.localiser.trajectory()
     true_w = in_first_frame(truth.laser_pose)

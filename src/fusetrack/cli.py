@@ -24,6 +24,10 @@ examples:
       follow the people of a log with the laser front end: tracks.csv, map.png, trajectory.csv
   fusetrack evaluate filters --seed 0 --json
       the paper's filter comparison (Tables 1-2) on synthetic measurements, as JSON
+  fusetrack evaluate benchmark general_tracking_moving_1.bag.zip
+      CLEAR MOT on an annotated leg_tracker benchmark bag, beside Leigh et al.'s published figures
+  fusetrack train-detector --data ../shared/data/leg_tracker --seed 0
+      retrain the shipped leg classifier and print its cross-bag validation
 """
 
 
@@ -66,6 +70,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
         filter_name=args.filter,
         n_particles=args.particles,
         seed=args.seed,
+        detector=args.detector,
+        map_config=_map_config(args),
     )
     print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
     return 0
@@ -77,6 +83,74 @@ def _cmd_evaluate_filters(args: argparse.Namespace) -> int:
     result = evaluate_filters(seed=args.seed, runs=args.runs, duration_s=args.duration, noise=args.noise)
     print(json.dumps(result) if args.json else format_table(result))
     return 0
+
+
+def _map_config(args: argparse.Namespace) -> object:
+    """The localiser settings from ``--max-speed`` / ``--max-turn-rate`` (a bad value is one line)."""
+    from pydantic import ValidationError
+
+    from fusetrack.errors import InputError
+    from fusetrack.laser.config import MapConfig
+
+    try:
+        return MapConfig(max_speed_mps=args.max_speed, max_turn_rate_dps=args.max_turn_rate)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise InputError(f"--{'max-speed' if 'speed' in str(err['loc']) else 'max-turn-rate'}: {err['msg']}") from None
+
+
+def _cmd_evaluate_benchmark(args: argparse.Namespace) -> int:
+    from fusetrack.evaluation.benchmark import evaluate_benchmark, format_benchmark_table
+
+    result = evaluate_benchmark(
+        args.bag,
+        scan_topic=args.scan_topic,
+        target_id=args.target,
+        odom_topic=None if args.odom_topic == "none" else args.odom_topic,
+        detector=args.detector,
+        filter_name=args.filter,
+        n_particles=args.particles,
+        seed=args.seed,
+        map_config=_map_config(args),
+    )
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(format_benchmark_table(result))
+        loc = result["localisation"] or {}
+        print(
+            f"{result['scans']} scans, {result['log_s']:.0f} s of log in {result['elapsed_s']:.1f} s "
+            f"({result['x_real_time']}x real time); localisation: {loc.get('matched', 0)} matched, "
+            f"{loc.get('recovered', 0)} recovered, {loc.get('guessed', 0)} guessed"
+        )
+    return 0
+
+
+def _add_log_options(p: argparse.ArgumentParser) -> None:
+    """The options ``track`` and ``evaluate benchmark`` share: topics, detector, filter, platform limits."""
+    p.add_argument(
+        "--scan-topic", default=None, help="LaserScan topic (default: the only one, or /scan among several)"
+    )
+    p.add_argument(
+        "--odom-topic",
+        default="auto",
+        help="odometry topic, 'auto' (/odom, else the only Odometry topic, e.g. CARMEN's /carmen/robot_pose) "
+        "or 'none' (default: auto)",
+    )
+    p.add_argument(
+        "--detector",
+        choices=("learned", "paper"),
+        default="learned",
+        help="person detector: the learned leg classifier (finds people who stand) or the paper's geometric + "
+        "motion detector (default: learned)",
+    )
+    p.add_argument("--filter", default="FPF", help="person filter: FPF, LPF, BF, EKF, CI (default: FPF)")
+    p.add_argument("--particles", type=int, default=100, help="particles per track (default: 100)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("--max-speed", type=float, default=2.0, help="the platform's top speed [m/s] (default: 2)")
+    p.add_argument(
+        "--max-turn-rate", type=float, default=180.0, help="the platform's top turn rate [deg/s] (default: 180)"
+    )
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -128,13 +202,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("path", help="ROS 1 bag, ROS 2 bag folder/.mcap/.db3, or CARMEN .clf/.log(.gz)")
     p.add_argument("--out", required=True, help="output folder: tracks.csv, map.png, map.csv, trajectory.csv")
-    p.add_argument("--scan-topic", default="/scan", help="LaserScan topic (default: /scan)")
-    p.add_argument("--odom-topic", default="/odom", help="odometry topic, or 'none' (default: /odom; absent: none)")
-    p.add_argument("--filter", default="FPF", help="person filter: FPF, LPF, BF, EKF, CI (default: FPF)")
-    p.add_argument("--particles", type=int, default=100, help="particles per track (default: 100)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    _add_log_options(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_track)
+
+    from fusetrack.laser.classifier import add_train_detector_parser
+
+    add_train_detector_parser(sub)
 
     p = sub.add_parser("evaluate", help="run an evaluation")
     esub = p.add_subparsers(dest="what", required=True, metavar="WHAT")
@@ -155,6 +229,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.set_defaults(func=_cmd_evaluate_filters)
+    e = esub.add_parser(
+        "benchmark",
+        help="CLEAR MOT of fusetrack track on an annotated leg_tracker benchmark bag",
+        epilog="examples:\n  fusetrack evaluate benchmark general_tracking_moving_1.bag.zip --json\n"
+        "  fusetrack evaluate benchmark following.bag --target 3   # the followed person only",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    e.add_argument("bag", help="annotated bag (/ground_truth_people_tracks), .bag or .bag.zip")
+    e.add_argument(
+        "--target",
+        type=int,
+        default=None,
+        help="score only this person id (person following: other tracks are not false positives)",
+    )
+    _add_log_options(e)
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.set_defaults(func=_cmd_evaluate_benchmark)
     return parser
 
 

@@ -19,15 +19,24 @@ from __future__ import annotations
 
 import csv
 import json
+import math
+import sys
 import time
 import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from fusetrack.errors import InputError
 from fusetrack.filters.base import LASER, FilterWarning
-from fusetrack.tracking.tracker import CONFIRMED, Tracker, TrackerConfig
+from fusetrack.geometry.se2 import Pose2D, wrap_angle
+from fusetrack.io.base import Reader
+from fusetrack.laser.config import MapConfig
+from fusetrack.laser.frontend import FrontEndStep
+from fusetrack.messages import LaserScan
+from fusetrack.tracking.tracker import Track, Tracker, TrackerConfig
 
 TRACK_COLUMNS = (
     "stamp_ns",
@@ -45,68 +54,196 @@ TRACK_COLUMNS = (
 )
 
 
+ODOMETRY_TYPES = ("nav_msgs/msg/Odometry", "nav_msgs/Odometry")
+
+
+def find_scan_topic(topics: dict, path: str | Path) -> str:
+    """The LaserScan topic of a log: the only one, or ``/scan`` among several; else an :class:`InputError`."""
+    scans = sorted(name for name, info in topics.items() if info.msgtype.endswith("LaserScan"))
+    if len(scans) == 1:
+        return scans[0]
+    if "/scan" in scans:
+        return "/scan"
+    if not scans:
+        raise InputError(f"{path}: no LaserScan topic (has: {', '.join(topics) or 'none'})")
+    raise InputError(f"{path}: {len(scans)} LaserScan topics ({', '.join(scans)}); choose one with --scan-topic")
+
+
+def find_odom_topic(topics: dict) -> str | None:
+    """The odometry of a log: ``/odom`` if it is there, else the only Odometry topic (a CARMEN log's
+    ``/carmen/robot_pose``), else None."""
+    odoms = sorted(name for name, info in topics.items() if info.msgtype in ODOMETRY_TYPES)
+    if "/odom" in odoms:
+        return "/odom"
+    if len(odoms) == 1:
+        return odoms[0]
+    return "/carmen/robot_pose" if "/carmen/robot_pose" in odoms else None
+
+
+@dataclass(frozen=True, eq=False)
+class TrackedScan:
+    """The tracker's state after one scan.
+
+    ``scan_index`` the scan's place in the log's stream of ``scan_topic`` (0-based); ``stamp_ns`` its header
+    stamp; ``record_ns`` its log (record) time; ``step`` the front end's :class:`FrontEndStep`; ``tracks`` every
+    track of the tracker (in the tracking frame O); ``world_from_tracking`` maps O to W at this scan
+    (W_k · O_k⁻¹), so ``world_from_tracking @ pose-in-O`` is in W.
+    """
+
+    scan_index: int
+    stamp_ns: int
+    record_ns: int
+    step: FrontEndStep
+    tracks: list[Track]
+    world_from_tracking: Pose2D
+    config: TrackerConfig
+
+    def confirmed_in_laser(self) -> list[tuple[int, float, float]]:
+        """``(track_id, x, y)`` [m] of the reported tracks (:meth:`Track.reported`) in this scan's laser frame."""
+        laser_from_tracking = self.step.tracking_pose.inverse()
+        out = []
+        for tr in self.tracks:
+            if tr.reported(self.config):
+                x, y = laser_from_tracking.transform_points(tr.estimate.mean[None, :2])[0]
+                out.append((tr.id, float(x), float(y)))
+        return out
+
+
+def track_stream(
+    reader: Reader,
+    scan_topic: str,
+    odom_topic: str | None,
+    tracker: Tracker,
+    *,
+    detector: str = "learned",
+    map_config: MapConfig | None = None,
+    stats: dict | None = None,
+    classifier: object | None = None,
+    detector_config: object | None = None,
+) -> Iterator[TrackedScan]:
+    """Run the laser front end and ``tracker`` over ``reader``: one :class:`TrackedScan` per scan (but the
+    last). Scans whose header stamp is not after the previous one are skipped (counted in ``stats``
+    ``skipped_scans``, with the first reason). The tracker runs in the tracking frame O (FrontEndStep)."""
+    from fusetrack.laser.frontend import run_laser_frontend
+
+    stats = {} if stats is None else stats
+    stats.setdefault("skipped_scans", 0)
+    checked = _MonotonicScans(reader, scan_topic, stats)
+    run = run_laser_frontend(
+        checked,
+        scan_topic,
+        odom_topic,
+        map_config=map_config,
+        detector=detector,
+        classifier=classifier,
+        detector_config=detector_config,
+    )
+    stats["run"] = run
+    with warnings.catch_warnings():
+        # a track coasting through a gap warns at every step: counted in the summary instead
+        warnings.simplefilter("ignore", FilterWarning)
+        for step in run:
+            tracks = tracker.step(step.stamp_ns, step.tracking_pose, step.detections, reporting=[LASER])
+            index, record_ns = checked.origin(step.scan)
+            world = step.laser_pose_world @ step.tracking_pose.inverse()
+            yield TrackedScan(index, step.stamp_ns, record_ns, step, tracks, world, tracker.config)
+
+
+class _MonotonicScans(Reader):
+    """A reader that passes ``scan_topic``'s scans on only when their header stamps increase (a duplicate or
+    out-of-order scan is skipped and counted), and remembers each scan's stream index and record time."""
+
+    def __init__(self, inner: Reader, scan_topic: str, stats: dict) -> None:
+        self._inner = inner
+        self._scan_topic = scan_topic
+        self._stats = stats
+        self._origin: dict[int, tuple[int, int]] = {}
+        self.source = getattr(inner, "source", "reader")
+
+    def topics(self) -> dict:
+        return self._inner.topics()
+
+    def messages(self, topics=None):  # noqa: ANN001, ANN201 - the Reader interface
+        last = None
+        index = -1
+        for msg in self._inner.messages(topics):
+            if msg.topic == self._scan_topic:
+                index += 1
+                stamp = int(msg.data.stamp_ns)
+                if last is not None and stamp <= last:
+                    if not self._stats["skipped_scans"]:
+                        what = "repeats" if stamp == last else "is before"
+                        self._stats["skip_reason"] = f"scan {index}: header stamp {stamp} ns {what} the previous"
+                    self._stats["skipped_scans"] += 1
+                    continue
+                last = stamp
+                self._origin[id(msg.data)] = (index, int(msg.stamp_ns))
+                if len(self._origin) > 64:  # only the last few scans are ever asked for
+                    del self._origin[next(iter(self._origin))]
+            yield msg
+
+    def origin(self, scan: LaserScan) -> tuple[int, int]:
+        """(stream index, record time [ns]) of a scan this reader passed on."""
+        return self._origin.get(id(scan), (-1, int(scan.stamp_ns)))
+
+    def close(self) -> None:
+        self._inner.close()
+
+
 def track_log(
     path: str | Path,
     out_dir: str | Path,
-    scan_topic: str = "/scan",
-    odom_topic: str | None = "/odom",
+    scan_topic: str | None = None,
+    odom_topic: str | None = "auto",
     filter_name: str = "FPF",
     n_particles: int = 100,
     seed: int = 0,
+    *,
+    detector: str = "learned",
+    map_config: MapConfig | None = None,
+    tracker_config: TrackerConfig | None = None,
 ) -> dict:
     """Track the people of the log at ``path`` into ``out_dir`` (see the module doc); returns the summary.
 
+    ``scan_topic`` None: the log's only LaserScan topic (``/scan`` among several). ``odom_topic`` ``"auto"``:
+    ``/odom``, else the log's only Odometry topic (a CARMEN log's ``/carmen/robot_pose``); None: none.
+    ``detector``: ``"learned"`` (default) or ``"paper"`` (the paper's geometric + motion detector).
     Raises :class:`InputError` for an unreadable log or an absent scan topic (before writing anything).
     """
     from fusetrack.io import open_reader
-    from fusetrack.laser.frontend import run_laser_frontend
 
     out = Path(out_dir)
     t_wall = time.perf_counter()
-    tracker = Tracker(TrackerConfig(use_colour=False), filter_name, n_particles, np.random.default_rng(seed))
+    tracker = Tracker(tracker_config or real_tracker_config(), filter_name, n_particles, np.random.default_rng(seed))
     rows: list[list] = []
     tracks_xy: dict[int, list[tuple[float, float]]] = {}
     n_steps = n_detections = 0
     first_ns = last_ns = None
+    stats: dict = {}
     with open_reader(path) as reader:
         topics = reader.topics()
-        if scan_topic not in topics:
+        if scan_topic is None:
+            scan_topic = find_scan_topic(topics, path)
+        elif scan_topic not in topics:
             raise InputError(f"{path}: no scan topic {scan_topic} (has: {', '.join(topics) or 'none'})")
-        if odom_topic is not None and odom_topic not in topics:
-            odom_topic = None  # documented: no odometry, constant-velocity guesses
-        run = run_laser_frontend(reader, scan_topic, odom_topic)
-        with warnings.catch_warnings():
-            # a track coasting through a gap warns at every step: counted in the summary instead
-            warnings.simplefilter("ignore", FilterWarning)
-            for step in run:
-                n_steps += 1
-                n_detections += len(step.detections)
-                first_ns = step.stamp_ns if first_ns is None else first_ns
-                last_ns = step.stamp_ns
-                for tr in tracker.step(step.stamp_ns, step.laser_pose_world, step.detections, reporting=[LASER]):
-                    if tr.state != CONFIRMED:
-                        continue
-                    m, c = tr.estimate.mean, tr.estimate.covariance
-                    rows.append(
-                        [
-                            step.stamp_ns,
-                            f"{(step.stamp_ns - first_ns) * 1e-9:.3f}",
-                            tr.id,
-                            f"{m[0]:.4f}",
-                            f"{m[1]:.4f}",
-                            f"{m[2]:.4f}",
-                            f"{m[3]:.5f}",
-                            f"{c[0, 0]:.3e}",
-                            f"{c[0, 1]:.3e}",
-                            f"{c[1, 1]:.3e}",
-                            "" if not np.isfinite(tr.estimate.n_eff) else f"{tr.estimate.n_eff:.1f}",
-                            "+".join(tr.estimate.used),
-                        ]
-                    )
-                    tracks_xy.setdefault(tr.id, []).append((float(m[0]), float(m[1])))
-        front_end = run.front_end
-    if n_steps == 0:
-        raise InputError(f"{path}: fewer than three scans on {scan_topic}; nothing to track")
+        if odom_topic == "auto":
+            odom_topic = find_odom_topic(topics)
+        elif odom_topic is not None and odom_topic not in topics:
+            warnings.warn(f"{path}: no odometry topic {odom_topic}; tracking without odometry", stacklevel=2)
+            odom_topic = None
+        for tracked in track_stream(
+            reader, scan_topic, odom_topic, tracker, detector=detector, map_config=map_config, stats=stats
+        ):
+            step = tracked.step
+            n_steps += 1
+            n_detections += len(step.detections)
+            first_ns = step.stamp_ns if first_ns is None else first_ns
+            last_ns = step.stamp_ns
+            rows.extend(track_rows(tracked, first_ns, tracks_xy))
+        run = stats.get("run")
+        front_end = run.front_end if run is not None else None
+    if n_steps == 0 or front_end is None:
+        raise InputError(f"{path}: fewer than two usable scans on {scan_topic}; nothing to track")
     out.mkdir(parents=True, exist_ok=True)
     with (out / "tracks.csv").open("w", newline="") as f:
         writer = csv.writer(f)
@@ -118,23 +255,105 @@ def track_log(
     _plot(out / "map.png", localiser, tracks_xy, Path(path).name)
     log_s = (last_ns - first_ns) * 1e-9
     elapsed = time.perf_counter() - t_wall
+    health = localiser.health()
+    period_s = log_s / (n_steps - 1) if n_steps > 1 else 0.0
+    track_s = len(rows) * period_s  # every reported track row stands for one scan period
     summary = {
         "log": str(path),
         "scan_topic": scan_topic,
         "odom_topic": odom_topic,
+        "tracking_frame": "odom" if odom_topic else "laser, ego-motion from trusted scan matches",
+        "detector": detector,
         "filter": filter_name,
         "n_particles": n_particles,
         "scans": n_steps,
+        "skipped_scans": stats.get("skipped_scans", 0),
         "log_s": round(log_s, 3),
         "detections_per_scan": n_detections / n_steps,
         "tracks": len(tracks_xy),
         "track_steps": len(rows),
         "longest_track_steps": max((len(v) for v in tracks_xy.values()), default=0),
+        "track_seconds": round(track_s, 2),
+        "track_seconds_per_minute": round(track_s / (log_s / 60.0), 2) if log_s > 0 else 0.0,
+        "localisation": health,
+        "motion_skipped_scans": front_end.n_motion_skipped,
         "elapsed_s": round(elapsed, 3),
         "x_real_time": round(log_s / elapsed, 1) if elapsed > 0 else None,
     }
+    if stats.get("skipped_scans"):
+        summary["skip_reason"] = stats["skip_reason"]
+        print(
+            f"fusetrack: warning: {path}: {stats['skipped_scans']} scans skipped ({stats['skip_reason']})",
+            file=sys.stderr,
+        )
+    if not health["reliable"]:
+        print(
+            f"fusetrack: warning: {path}: localisation unreliable: {health['matched'] + health['recovered']} of "
+            f"{health['scans']} scans matched, {health['guessed']} guessed ({health['rejected']} implausible "
+            f"matches rejected), longest unlocalised stretch {health['longest_unlocalised_s']:.1f} s; tracks are "
+            f"kept in the {summary['tracking_frame']} frame, map.png and trajectory.csv are approximate",
+            file=sys.stderr,
+        )
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def track_rows(tracked: TrackedScan, first_ns: int, tracks_xy: dict[int, list[tuple[float, float]]]) -> list[list]:
+    """The ``tracks.csv`` rows (TRACK_COLUMNS) of one scan's confirmed tracks, in W; appends their positions to
+    ``tracks_xy`` (track id → [(x, y)] in W)."""
+    world = tracked.world_from_tracking
+    c, s_ = math.cos(world.theta), math.sin(world.theta)
+    rot = np.array([[c, -s_], [s_, c]])
+    rows = []
+    for tr in tracked.tracks:
+        if not tr.reported(tracked.config):
+            continue
+        m, cov = tr.estimate.mean, tr.estimate.covariance
+        x, y = world.transform_points(m[None, :2])[0]
+        phi = float(wrap_angle(m[3] + world.theta))
+        cw = rot @ cov[:2, :2] @ rot.T
+        rows.append(
+            [
+                tracked.stamp_ns,
+                f"{(tracked.stamp_ns - first_ns) * 1e-9:.3f}",
+                tr.id,
+                f"{x:.4f}",
+                f"{y:.4f}",
+                f"{m[2]:.4f}",
+                f"{phi:.5f}",
+                f"{cw[0, 0]:.3e}",
+                f"{cw[0, 1]:.3e}",
+                f"{cw[1, 1]:.3e}",
+                "" if not np.isfinite(tr.estimate.n_eff) else f"{tr.estimate.n_eff:.1f}",
+                "+".join(tr.estimate.used),
+            ]
+        )
+        tracks_xy.setdefault(tr.id, []).append((float(x), float(y)))
+    return rows
+
+
+def real_tracker_config() -> TrackerConfig:
+    """The tracker settings for real logs with the learned detector (colour off: the laser alone).
+
+    Chosen on ``general_tracking_moving_1`` (CLEAR MOT) and ``negative_2`` (false track-seconds), the two
+    logs issue 6 gives for tuning (docs/tracking_real.md has the sweep): a track is confirmed after 5 hits
+    in its first 7 scans, a mean leg probability of at least 0.3, and motion evidence (3 detections where
+    the laser saw through 0.5-1.5 s before, or 1 m of travel) unless its mean leg probability is 0.85 or
+    more (a clear pair of legs: a person who stands, or walks straight away from the robot, whose place is
+    never seen through); it is reported while its last detection is at most 0.4 s old and kept, unreported,
+    for 1 s without one.
+    """
+    return TrackerConfig(
+        use_colour=False,
+        confirm_hits=5,
+        confirm_window=7,
+        confirm_score=0.3,
+        require_motion_evidence=True,
+        motion_evidence_count=3,
+        confident_score=0.85,
+        lost_timeout_s=1.0,
+        report_silent_s=0.4,
+    )
 
 
 def _plot(path: Path, localiser, tracks_xy: dict[int, list[tuple[float, float]]], title: str) -> None:  # noqa: ANN001

@@ -121,3 +121,29 @@ class MapConfig(BaseModel):
     #: the pose follows the initial guess (odometry or constant velocity) for that scan and the scan is not
     #: put into the map.
     max_match_sigma_m: float = Field(default=0.05, gt=0.0)
+
+    # --- failing safe (real logs: sparse, narrow scans, no odometry) ------------------------------------
+    #: The platform's top speed [m/s]: a match implying a faster laser motion since the last trusted pose is
+    #: rejected (counted as ``rejected``). Person followers drive at 0.3-1.5 m/s; 2 m/s leaves room for noise.
+    max_speed_mps: float = Field(default=2.0, gt=0.0)
+    #: The platform's top turn rate [deg/s]: a faster implied rotation is rejected. A Pioneer turns at up to
+    #: ~140 °/s, a PR2 base at ~60 °/s; a 0.1 s match jumping 23.5° (235 °/s) is a false match.
+    max_turn_rate_dps: float = Field(default=180.0, gt=0.0)
+    #: Without odometry, the motion guess after the last trusted match decays linearly to zero over this [s]:
+    #: a constant-velocity guess repeated without limit runs away (7.7 km in 12 minutes on a real log).
+    guess_decay_s: float = Field(default=0.5, ge=0.0)
+    #: Scans on narrow, sparse scanners: a match needs ``min_points`` pairs, lowered to this fraction of the
+    #: usable beams of the two scans (at least ``min_points_floor``) [-]. 245 beams with a median of 53
+    #: valid: 20 pairs fail at every bearing shift, 13 do not.
+    min_points_fraction: float = Field(default=0.25, gt=0.0, le=1.0)
+    min_points_floor: int = Field(default=8, ge=3)
+    #: After a failed keyframe match, re-localise against the static map around the guess with this orientation
+    #: search window [deg] and coarse gate [m] (wider than the keyframe match's: the guess may be far off).
+    recovery_search_deg: float = Field(default=45.0, gt=0.0)
+    recovery_max_error_m: float = Field(default=1.0, gt=0.0)
+    #: Map points within this range of the guess feed the recovery match [m].
+    recovery_radius_m: float = Field(default=8.0, gt=0.0)
+    #: A run is reported unreliable (one warning line, ``summary.json``) when fewer than this fraction of scans
+    #: were matched, or the longest unlocalised stretch exceeds ``unreliable_gap_s`` [-, s].
+    reliable_fraction: float = Field(default=0.8, ge=0.0, le=1.0)
+    unreliable_gap_s: float = Field(default=2.0, gt=0.0)

@@ -44,6 +44,7 @@ import warnings
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,13 +57,19 @@ from fusetrack.io.base import Reader
 from fusetrack.laser.config import MapConfig, ScanMatchConfig
 from fusetrack.laser.legs import LegConfig, LegDetection, extract_legs
 from fusetrack.laser.mapping import DeferredMapLocaliser, LocalisationStep
-from fusetrack.laser.motion import MotionConfig, MotionDetector, inside_free_space
+from fusetrack.laser.motion import MotionConfig, MotionDetector, free_space_ranges, inside_free_space
 from fusetrack.messages import LaserScan
 from fusetrack.tracking.tracker import Detection
 
 #: A scan waits at most this long (log time) for an odometry message at or after its stamp before it is
 #: localised with the last odometry held [ns]: 0.5 s, five 10 Hz scans; odometry runs at 10-100 Hz.
 _ODOM_WAIT_NS = 500_000_000
+#: The laser mount is read from the transforms of this much log time after the first scan [ns].
+_MOUNT_HORIZON_NS = 1_000_000_000
+#: The seen-through test looks this far back [s] (a walker has moved 0.5-1.5 m), with this margin [m] inside
+#: the old scan's free polygon (a few times the range noise of a Hokuyo, ~3 cm, plus the pose error).
+SEEN_THROUGH_LOOKBACK_S = (0.5, 1.0, 1.5)
+SEEN_THROUGH_MARGIN_M = 0.1
 #: Odometry kept for interpolation [messages]: 2 s at 100 Hz.
 _ODOM_HISTORY = 200
 
@@ -71,17 +78,23 @@ class FrontEndWarning(UserWarning):
     """Something the front end worked around: no laser mount found, odometry missing for a scan."""
 
 
+Detector = Literal["paper", "learned"]
+
+
 @dataclass(frozen=True, eq=False)
 class FrontEndStep:
     """The laser front end's output for one scan (the one pushed before the latest: one scan of lag).
 
-    ``stamp_ns`` the scan's stamp; ``laser_pose_world`` the laser's pose in W (first laser pose) when it was
-    taken; ``detections`` the people seen, as tracker :class:`~fusetrack.tracking.tracker.Detection` s
-    (sensor ``"laser"``, ``RangeBearing`` z = [r, φ] [m, rad] in the scan's laser frame, covariance from
-    :class:`LegConfig`); ``moving_mask`` (N,) bool over the scan's beams; ``legs`` the
-    :class:`~fusetrack.laser.legs.LegDetection` s behind the detections (same order); ``scan`` the scan;
-    ``localisation`` its :class:`~fusetrack.laser.mapping.LocalisationStep` (``used``: "first", "match",
-    "guess").
+    ``stamp_ns`` the scan's stamp; ``laser_pose_world`` the laser's pose in W (first usable laser pose) when it
+    was taken; ``tracking_pose`` the laser's pose in the tracking frame O (module doc: odometry when the log has
+    it, else the trusted scan-matching increments; never a runaway guess); ``detections`` the people seen, as
+    tracker :class:`~fusetrack.tracking.tracker.Detection` s (sensor ``"laser"``, ``RangeBearing`` z = [r, φ]
+    [m, rad] in the scan's laser frame, covariance from :class:`LegConfig`); ``moving_mask`` (N,) bool over the
+    scan's beams (all False when ``motion_known`` is False: a pose of the 3-scan window was not trusted);
+    ``legs`` the :class:`~fusetrack.laser.legs.LegDetection` s behind the detections (same order);
+    ``moving_fraction`` (D,) the fraction of each detection's beams flagged moving (NaN: motion unknown);
+    ``scan`` the scan; ``localisation`` its :class:`~fusetrack.laser.mapping.LocalisationStep` (``used``:
+    "first", "match", "recovered", "guess").
     """
 
     stamp_ns: int
@@ -91,6 +104,9 @@ class FrontEndStep:
     legs: list[LegDetection]
     scan: LaserScan
     localisation: LocalisationStep
+    tracking_pose: Pose2D | None = None
+    motion_known: bool = True
+    moving_fraction: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     def detection_positions(self) -> NDArray[np.float64]:
         """The detections' positions (D, 2) [m] in W."""
@@ -106,7 +122,11 @@ class LaserFrontEnd:
     (:class:`MotionConfig`), ``leg_config`` (:class:`LegConfig`): each stage's settings (defaults if None);
     ``laser_in_base`` the laser's pose in base_link (identity: odometry is the laser's own);
     ``person_exclusion_m`` [m] and ``person_memory_s`` [s]: static points this near a recent detection stay out
-    of the map (module doc; 0 turns it off).
+    of the map (module doc; 0 turns it off). ``detector``: ``"paper"`` (the paper's leg extraction on the
+    moving points, §2.2) or ``"learned"`` (:func:`fusetrack.laser.classifier.detect_people` on every valid
+    point: finds people who stand; motion is reported as ``moving_fraction``, not used as a gate);
+    ``classifier`` the learned model (the shipped one if None); ``detector_config`` its
+    :class:`~fusetrack.laser.classifier.DetectorConfig` (defaults if None).
     """
 
     def __init__(
@@ -119,18 +139,34 @@ class LaserFrontEnd:
         *,
         person_exclusion_m: float = 0.35,
         person_memory_s: float = 1.0,
+        detector: Detector = "paper",
+        classifier: object | None = None,
+        detector_config: object | None = None,
     ) -> None:
+        if detector not in ("paper", "learned"):
+            raise InputError(f"detector {detector!r}: unknown; known detectors: paper, learned")
         self.localiser = DeferredMapLocaliser(map_config, scan_config, laser_in_base)
         self.person_exclusion_m = float(person_exclusion_m)
         self.person_memory_s = float(person_memory_s)
         self._people: deque[tuple[int, NDArray[np.float64]]] = deque()  # (stamp_ns, detection in W)
         self.motion = MotionDetector(motion_config)
         self.leg_config = leg_config or LegConfig()
-        # the last two pushes: (scan, localisation step), to hand out the middle one's
-        self._recent: deque[tuple[LaserScan, LocalisationStep]] = deque(maxlen=2)
-        self._in_window = 0  # scans pushed since the motion window last (re)started
+        self.detector = detector
+        self.classifier = classifier
+        self.detector_config = detector_config
+        # recent scans (stamp_ns, scan, laser in O, free-polygon radii) for the seen-through test (module doc)
+        self._history: deque[tuple[int, LaserScan, Pose2D, NDArray[np.float64]]] = deque()
+        if detector == "learned" and classifier is None:
+            from fusetrack.laser.classifier import LegClassifier
+
+            self.classifier = LegClassifier.default()
+        # the last two pushes: (scan, localisation step, tracking pose), to hand out the middle one's
+        self._recent: deque[tuple[LaserScan, LocalisationStep, Pose2D]] = deque(maxlen=2)
+        self._in_window = 0  # trusted scans pushed since the motion window last (re)started
+        self._last_odom: Pose2D | None = None
         self.n_scans = 0
         self.n_steps = 0
+        self.n_motion_skipped = 0  # scans whose motion was not computed: a pose of the window was not trusted
         #: Time spent per stage over all pushes [s] (perf_counter; for benchmarks/laser.py).
         self.stage_seconds = {"localise": 0.0, "motion": 0.0, "legs": 0.0, "map": 0.0}
 
@@ -138,43 +174,135 @@ class LaserFrontEnd:
     def laser_in_base(self) -> Pose2D:
         return self.localiser.laser_in_base
 
+    def _tracking_pose(self, loc: LocalisationStep, odom_pose: Pose2D | None) -> Pose2D:
+        """The laser in O after this scan: O moves by the trusted keyframe match's increment; after a failed
+        match by the odometry increment (or, without odometry, the localiser's decaying guess); a recovery
+        against the map, which may jump to correct the guesses before it, moves O by the guess only. So O is
+        W while localisation holds, and never jumps (module doc)."""
+        if not self._recent:
+            pose = loc.pose
+        else:
+            _, prev_loc, prev_o = self._recent[-1]
+            if loc.used == "match":
+                inc = prev_loc.pose.between(loc.pose)
+            elif odom_pose is not None and self._last_odom is not None:
+                b = self.laser_in_base
+                inc = b.inverse() @ self._last_odom.between(odom_pose) @ b
+            else:
+                inc = prev_loc.pose.between(loc.guess)
+            pose = prev_o @ inc
+        if odom_pose is not None:
+            self._last_odom = odom_pose
+        return pose
+
     def push(self, scan: LaserScan, odom_pose: Pose2D | None = None) -> FrontEndStep | None:
         """Add ``scan`` with base_link's odometry pose ``odom_pose`` (odom frame) at its stamp, if any.
 
         Returns the :class:`FrontEndStep` of the scan pushed before (one scan of lag), or None (the first
-        scan of a window, module doc). Raises :class:`~fusetrack.errors.InputError` for a scan older than
-        the previous one.
+        scan). Raises :class:`~fusetrack.errors.InputError` for a scan older than the previous one.
         """
+        if self._recent and scan.stamp_ns < self._recent[-1][0].stamp_ns:
+            raise InputError(
+                f"scan at {scan.stamp_ns} ns: earlier than the previous scan ({self._recent[-1][0].stamp_ns} ns)"
+            )
         gap_s = self.motion.config.max_gap_s
         if self._recent and scan.stamp_ns - self._recent[-1][0].stamp_ns > gap_s * 1e9:
             self._in_window = 0
         t0 = time.perf_counter()
         loc = self.localiser.update(scan, odom_pose)
+        tracking = self._tracking_pose(loc, odom_pose)
         t1 = time.perf_counter()
-        result = self.motion.push(scan, loc.pose)
+        # Motion detection never runs on an untrusted pose: a guessed pose puts static walls "in free space".
+        if loc.trusted:
+            result = self.motion.push(scan, loc.pose)
+            self._in_window += 1
+        else:
+            self.motion.reset()
+            self._in_window = 0
+            result = None
         t2 = time.perf_counter()
         self.stage_seconds["localise"] += t1 - t0
         self.stage_seconds["motion"] += t2 - t1
         self.n_scans += 1
-        self._in_window += 1
         previous = self._recent[-1] if self._recent else None
-        self._recent.append((scan, loc))
-        if result is None:
-            if self._in_window == 2 and previous is not None:
-                self._commit_first(previous, (scan, loc))
+        self._recent.append((scan, loc, tracking))
+        if previous is None:
             return None
-        s2, moving = result
-        assert previous is not None and previous[0] is s2  # the detector's middle scan is the one before
-        loc2 = previous[1]
-        legs = extract_legs(s2, moving, self.leg_config)
+        s2, loc2, tracking2 = previous
+        motion_known = result is not None
+        if motion_known:
+            assert result[0] is s2  # the detector's middle scan is the one before
+            moving = result[1]
+        else:
+            moving = np.zeros(s2.n_beams, dtype=bool)
+            self.n_motion_skipped += 1
+        legs = self._detect(s2, moving, motion_known)
         t3 = time.perf_counter()
-        static = self._static_for_map(s2, moving, legs, loc2.pose)
-        self.localiser.commit(s2, static)
+        if motion_known or not loc2.trusted:
+            static = self._static_for_map(s2, moving, legs, loc2.pose)
+            self.localiser.commit(s2, static)
+        elif loc.trusted:
+            self._commit_first(previous[:2], (scan, loc), legs)
+        else:
+            self.localiser.commit(s2, self._static_for_map(s2, moving, legs, loc2.pose))
         self.stage_seconds["legs"] += t3 - t2
         self.stage_seconds["map"] += time.perf_counter() - t3
-        dets = [Detection(LASER, RangeBearing(LASER, leg.z.copy(), leg.covariance.copy(), s2.stamp_ns)) for leg in legs]
+        if motion_known:
+            fraction = np.array([float(moving[leg.beams].mean()) if len(leg.beams) else 0.0 for leg in legs])
+        else:
+            fraction = np.full(len(legs), np.nan)
+        free = self._seen_through(s2, tracking2, legs) if self.detector == "learned" else np.full(len(legs), np.nan)
+        dets = [
+            Detection(
+                LASER,
+                RangeBearing(LASER, leg.z.copy(), leg.covariance.copy(), s2.stamp_ns),
+                moving=float(f) if np.isfinite(f) else None,
+                free_space=float(g) if np.isfinite(g) else None,
+                score=leg.score if self.detector == "learned" else None,
+            )
+            for leg, f, g in zip(legs, fraction, free, strict=True)
+        ]
         self.n_steps += 1
-        return FrontEndStep(int(s2.stamp_ns), loc2.pose, dets, moving, legs, s2, loc2)
+        return FrontEndStep(
+            int(s2.stamp_ns), loc2.pose, dets, moving, legs, s2, loc2, tracking2, motion_known, fraction
+        )
+
+    def _seen_through(self, scan: LaserScan, pose: Pose2D, legs: list[LegDetection]) -> NDArray[np.float64]:
+        """For each detection of ``scan`` (laser at ``pose`` in O), the largest fraction of its points that lay
+        in the free space of a scan ``SEEN_THROUGH_LOOKBACK_S`` before (by ``SEEN_THROUGH_MARGIN_M``): a person
+        who walked in stands where the laser saw through a moment before; a table leg, a wall's occlusion
+        edge or a person standing since before do not (NaN: no such scan). Then ``scan`` joins the history."""
+        out = np.full(len(legs), np.nan)
+        stamp = int(scan.stamp_ns)
+        horizon = stamp - int((max(SEEN_THROUGH_LOOKBACK_S) + 0.5) * 1e9)
+        while self._history and self._history[0][0] < horizon:
+            self._history.popleft()
+        if legs and self._history:
+            stamps = np.array([h[0] for h in self._history])
+            for lookback in SEEN_THROUGH_LOOKBACK_S:
+                k = int(np.argmin(np.abs(stamps - (stamp - lookback * 1e9))))
+                if abs(stamps[k] - (stamp - lookback * 1e9)) > 0.25e9 or stamps[k] >= stamp:
+                    continue
+                _, old, old_pose, rho = self._history[k]
+                to_old = old_pose.between(pose)
+                for i, leg in enumerate(legs):
+                    inside = inside_free_space(
+                        old, to_old.transform_points(leg.points), SEEN_THROUGH_MARGIN_M, 2, rho
+                    )
+                    f = float(inside.mean()) if len(inside) else np.nan
+                    out[i] = f if not np.isfinite(out[i]) else max(out[i], f)
+        self._history.append((stamp, scan, pose, free_space_ranges(scan)))
+        return out
+
+    def _detect(self, scan: LaserScan, moving: NDArray[np.bool_], motion_known: bool) -> list[LegDetection]:
+        """People in ``scan``: the paper's legs on the moving points, or the learned detector on every point."""
+        if self.detector == "learned":
+            from fusetrack.laser.classifier import detect_people
+
+            return detect_people(scan, self.classifier, config=self.detector_config)
+        if not motion_known:
+            return []  # the paper's detector needs the motion mask
+        return extract_legs(scan, moving, self.leg_config)
 
     def _static_for_map(
         self, scan: LaserScan, moving: NDArray[np.bool_], legs: list[LegDetection], pose: Pose2D
@@ -202,9 +330,13 @@ class LaserFrontEnd:
         return static
 
     def _commit_first(
-        self, first: tuple[LaserScan, LocalisationStep], second: tuple[LaserScan, LocalisationStep]
+        self,
+        first: tuple[LaserScan, LocalisationStep],
+        second: tuple[LaserScan, LocalisationStep],
+        legs: list[LegDetection] | None = None,
     ) -> None:
-        """Map the first scan of a window with the "left" test alone (its points inside S2's free polygon move)."""
+        """Map the first scan of a window with the "left" test alone (its points inside S2's free polygon move),
+        leaving out the beams of its detections ``legs``."""
         (s1, l1), (s2, l2) = first, second
         valid = s1.valid_mask()
         a = s1.angles()[valid]
@@ -215,6 +347,8 @@ class LaserFrontEnd:
                                 cfg.neighbour_beams)
         static = valid.copy()
         static[np.flatnonzero(valid)[hit]] = False
+        for leg in legs or ():
+            static[leg.beams] = False
         self.localiser.commit(s1, static)
 
 
@@ -312,14 +446,50 @@ class FrontEndRun:
                         stacklevel=4,
                     )
                 mount = Pose2D()
-        return LaserFrontEnd(*self._configs, laser_in_base=mount)
+        configs, options = self._configs
+        return LaserFrontEnd(*configs, laser_in_base=mount, **options)
+
+    def _mount_edges(self) -> tuple[dict[str, tuple[str, object]], tuple[str, str] | None]:
+        """The transform edges (child → (parent, T)) and the odometry's (parent, child) frames, read from the
+        first second of the log after its first scan. A separate short pass: decoding every ``/tf`` message of
+        a long bag (its odometry at 100 Hz) would cost more than the whole front end."""
+        edges: dict[str, tuple[str, object]] = {}
+        odom_frames: tuple[str, str] | None = None
+        if not self._tf_topics or self.front_end is not None or self._laser_in_base is not None:
+            return edges, odom_frames
+        scans = self.reader.messages([self.scan_topic])
+        try:
+            first = next(iter(scans), None)
+        finally:
+            _close(scans)
+        if first is None:
+            return edges, odom_frames
+        horizon = first.stamp_ns + _MOUNT_HORIZON_NS
+        stream = self.reader.messages(self._tf_topics + ([self.odom_topic] if self.odom_topic else []))
+        try:
+            for msg in stream:
+                if msg.stamp_ns > horizon:
+                    break
+                if msg.topic == self.odom_topic:
+                    if odom_frames is None and hasattr(msg.data, "child_frame_id"):
+                        odom_frames = (msg.data.frame_id, msg.data.child_frame_id)
+                    continue
+                d = msg.data
+                if not hasattr(d, "child_frame"):
+                    continue
+                # the odometry's own edge (odom → base_link) and map → odom move: not part of the mount
+                if d.parent_frame in ("odom", "map") or (odom_frames is not None and d.parent_frame == odom_frames[0]):
+                    continue
+                edges[d.child_frame] = (d.parent_frame, d.transform)
+        finally:
+            _close(stream)
+        return edges, odom_frames
 
     def __iter__(self) -> Iterator[FrontEndStep]:
         scan_topic, odom_topic = self.scan_topic, self.odom_topic
-        topics = [scan_topic] + ([odom_topic] if odom_topic else []) + self._tf_topics
+        edges, odom_frames = self._mount_edges()
+        topics = [scan_topic] + ([odom_topic] if odom_topic else [])
         odom = _OdomBuffer()
-        odom_frames: tuple[str, str] | None = None
-        edges: dict[str, tuple[str, object]] = {}
         pending: deque[LaserScan] = deque()
 
         def process(scan: LaserScan) -> FrontEndStep | None:
@@ -336,12 +506,6 @@ class FrontEndRun:
                 odom.add(int(data.stamp_ns), data.pose)
                 if odom_frames is None and hasattr(data, "child_frame_id"):
                     odom_frames = (data.frame_id, data.child_frame_id)
-            elif msg.topic in self._tf_topics and hasattr(msg.data, "child_frame"):
-                d = msg.data
-                # the odometry's own edge (odom → base_link) and map → odom move: not part of the mount
-                if d.parent_frame in ("odom", "map") or (odom_frames is not None and d.parent_frame == odom_frames[0]):
-                    continue
-                edges[d.child_frame] = (d.parent_frame, d.transform)
             while pending and (
                 odom_topic is None
                 or odom.covers(pending[0].stamp_ns)
@@ -356,6 +520,13 @@ class FrontEndRun:
                 yield step
 
 
+def _close(stream: object) -> None:
+    """Close a message generator left part-way (a bag reader holds its file until then)."""
+    close = getattr(stream, "close", None)
+    if close is not None:
+        close()
+
+
 def run_laser_frontend(
     reader: Reader,
     scan_topic: str = "/scan",
@@ -367,6 +538,9 @@ def run_laser_frontend(
     leg_config: LegConfig | None = None,
     laser_in_base: Pose2D | None = None,
     front_end: LaserFrontEnd | None = None,
+    detector: Detector = "paper",
+    classifier: object | None = None,
+    detector_config: object | None = None,
 ) -> FrontEndRun:
     """Run the laser front end over a fusetrack :class:`~fusetrack.io.base.Reader` (a simulated run, a ROS
     bag, a CARMEN log): an iterable of a :class:`FrontEndStep` per scan of ``scan_topic`` (but the first and
@@ -379,7 +553,11 @@ def run_laser_frontend(
     ``laser_in_base``: the mount; None reads base_link (the odometry's child frame) → the scan's frame from
     ``/tf_static`` / ``/tf`` (edges not from ``odom`` or ``map``) at the first scan, the identity when it is not
     there (with a :class:`FrontEndWarning` if odometry is used). ``front_end``: an existing one to feed.
+    ``detector`` / ``classifier``: the person detector of :class:`LaserFrontEnd`.
     Raises :class:`~fusetrack.errors.InputError` (from the reader) when ``scan_topic`` is absent.
     """
-    configs = (scan_config, map_config, motion_config, leg_config)
+    configs = (
+        (scan_config, map_config, motion_config, leg_config),
+        {"detector": detector, "classifier": classifier, "detector_config": detector_config},
+    )
     return FrontEndRun(reader, scan_topic, odom_topic, configs, laser_in_base, front_end)

@@ -46,7 +46,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from fusetrack.errors import InputError
 from fusetrack.messages import LaserScan
 
-Kind = Literal["pair", "both", "paired-with-static"]
+#: "learned-*" come from the learned detector (fusetrack.laser.classifier): two legs, one wide cluster, one leg.
+Kind = Literal["pair", "both", "paired-with-static", "learned-pair", "learned-both", "learned-single"]
 
 
 class LegConfig(BaseModel):
@@ -105,7 +106,8 @@ class LegDetection:
     ``z`` (2,) ``[r, φ]`` [m, rad] of the COG of both legs' points from the laser, in the laser frame;
     ``covariance`` (2, 2) over ``[r, φ]``; ``points`` (M, 2) [m] laser frame, the points used; ``beams`` (M,)
     their beam indices; ``kind`` "pair" (two single legs), "both" (one segment of both legs) or
-    "paired-with-static" (a moving leg and a standing one).
+    "paired-with-static" (a moving leg and a standing one), or "learned-pair" / "learned-both" /
+    "learned-single" from the learned detector; ``score`` its confidence in [0, 1] (1 for the geometric rule).
     """
 
     z: NDArray[np.float64]
@@ -113,6 +115,7 @@ class LegDetection:
     points: NDArray[np.float64]
     kind: Kind
     beams: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    score: float = 1.0
 
     @property
     def position(self) -> NDArray[np.float64]:

@@ -26,6 +26,7 @@ between two odometry poses O₁, O₂ is B⁻¹ (O₁⁻¹ O₂) B.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,8 +49,10 @@ class LocalisationStep:
     """The outcome of :meth:`LaserLocaliser.update` for one scan.
 
     ``pose``: the laser in W. ``guess``: the initial guess it started from (laser in W). ``used``: ``"first"``
-    (the scan that defines W), ``"match"`` (the match was trusted) or ``"guess"`` (it was not; ``reason`` says
-    why). ``keyframe``: the scan became the new reference. ``match`` is None for the first scan.
+    (the first usable scan: it defines W), ``"match"`` (the keyframe match was trusted), ``"recovered"`` (it
+    was not, but a wider match against the map was) or ``"guess"`` (neither; ``reason`` says why).
+    ``rejected``: the keyframe match converged but implied a motion beyond the platform's limits.
+    ``keyframe``: the scan became the new reference. ``match`` is None for the first scan.
     """
 
     stamp_ns: int
@@ -59,6 +62,12 @@ class LocalisationStep:
     keyframe: bool
     match: MatchResult | None
     reason: str = ""
+    rejected: bool = False
+
+    @property
+    def trusted(self) -> bool:
+        """The pose comes from a scan match (or defines W), not from a guess."""
+        return self.used != "guess"
 
 
 @dataclass
@@ -66,6 +75,12 @@ class _Keyframe:
     scan: LaserScan
     mask: NDArray[np.bool_] | None
     pose: Pose2D  # laser in W
+    usable: int = 0  # beams a match can use
+
+
+def _reason_key(reason: str) -> str:
+    """A reason with its numbers replaced by N, so that reasons count together."""
+    return re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "N", reason)
 
 
 class LaserLocaliser:
@@ -90,8 +105,16 @@ class LaserLocaliser:
         self._poses: list[tuple[float, float, float]] = []
         self._stamps: list[int] = []
         self._used: list[str] = []
-        self.steps_used: dict[str, int] = {"first": 0, "match": 0, "guess": 0}
+        self.steps_used: dict[str, int] = {"first": 0, "match": 0, "recovered": 0, "guess": 0}
         self.n_keyframes = 0
+        self.n_rejected = 0  # matches beyond the platform's speed or turn rate
+        self.n_recovered = 0  # failed keyframe matches re-localised against the map
+        self.guess_reasons: dict[str, int] = {}  # why scans were not trusted (numbers stripped), counted
+        self.longest_unlocalised_s = 0.0  # longest stretch between trusted poses [s]
+        self._trusted: tuple[int, Pose2D] | None = None  # (stamp_ns, laser in W) of the last trusted scan
+        self._velocity: tuple[float, float, float] | None = None  # last trusted motion [m/s, m/s, rad/s], laser frame
+        self._unlocalised_since: int | None = None
+        self._scaled_configs: dict[int, ScanMatchConfig] = {}
         # Voxel map: cell key → row; per-row sums of x, y and point counts.
         self._cells: dict[int, int] = {}
         self._sums = np.zeros((1024, 2))
@@ -126,6 +149,8 @@ class LaserLocaliser:
         """Localise one scan; ``odom_pose`` base_link in the odom frame at the scan's time (optional);
         ``static_mask`` (N,) bool per beam, True for static points (optional: all points are used).
 
+        Fails safe (module doc): a match beyond the platform's speed or turn rate is rejected, a failed match
+        is retried against the map around the guess, and without odometry the guess decays to standing still.
         Raises :class:`InputError` for a mask of the wrong shape.
         """
         if not isinstance(scan, LaserScan):
@@ -137,63 +162,206 @@ class LaserLocaliser:
                     f"scan at {scan.stamp_ns} ns: static mask must be bool of shape ({scan.n_beams},), got "
                     f"{static_mask.dtype} {static_mask.shape}"
                 )
-        guess_motion = self._motion_guess(odom_pose)
+        stamp = int(scan.stamp_ns)
+        guess_motion = self._motion_guess(stamp, odom_pose)
         if odom_pose is not None:
             self._last_odom = odom_pose
-        if self._keyframe is None:  # the first scan defines W
-            pose = Pose2D()
-            self._record(scan.stamp_ns, pose, "first")
-            self._new_keyframe(scan, static_mask, pose)
-            self._insert(scan, static_mask, pose)
-            return LocalisationStep(scan.stamp_ns, pose, pose, "first", True, None)
+        usable = self._usable_count(scan)
         guess = self.pose @ guess_motion
+        if self._keyframe is None:
+            # The first *usable* scan defines W; scans before it (an all-zero first scan) wait at the guess.
+            if usable < self.config.min_points_floor:
+                reason = f"{usable} usable points: not a reference; waiting for a usable first scan"
+                self._record(stamp, guess, "guess", reason)
+                return LocalisationStep(stamp, guess, guess, "guess", False, None, reason)
+            self._record(stamp, guess, "first")
+            self._new_keyframe(scan, static_mask, guess)
+            self._insert(scan, static_mask, guess)
+            self._mark_trusted(stamp, guess)
+            return LocalisationStep(stamp, guess, guess, "first", True, None)
         kf = self._keyframe
         match = match_scans(
-            kf.scan, scan, kf.pose.between(guess), self.match_config, reference_mask=kf.mask, current_mask=static_mask
+            kf.scan,
+            scan,
+            kf.pose.between(guess),
+            self._scaled_match_config(min(usable, kf.usable)),
+            reference_mask=kf.mask,
+            current_mask=static_mask,
         )
-        reason = ""
-        if not match.converged:
-            reason = match.reason or "match did not converge"
-        elif match.translation_sigma_max() > self.config.max_match_sigma_m:
-            sigma = match.translation_sigma_max()
-            reason = f"match translation sigma {sigma:.3g} m > {self.config.max_match_sigma_m} m"
+        pose = kf.pose @ match.pose
+        reason = self._distrust(match, pose, stamp)
+        used = "match"
+        rejected = reason.startswith("implausible")
         if reason:
-            pose, used = guess, "guess"
-        else:
-            pose, used = kf.pose @ match.pose, "match"
-        self._record(scan.stamp_ns, pose, used)
-        if used == "match":
+            recovered = self._recover(scan, guess, static_mask, usable, stamp)
+            if recovered is not None:
+                match, pose = recovered
+                used = "recovered"
+            else:
+                pose, used = guess, "guess"
+        if rejected:
+            self.n_rejected += 1
+        self._record(stamp, pose, used, reason if used == "guess" else "")
+        if used != "guess":
             self._insert(scan, static_mask, pose)
+            self._mark_trusted(stamp, pose)
         rel = kf.pose.between(pose)
         new_kf = (
-            math.hypot(rel.x, rel.y) > self.config.keyframe_distance_m
+            used == "recovered"
+            or math.hypot(rel.x, rel.y) > self.config.keyframe_distance_m
             or abs(rel.theta) > math.radians(self.config.keyframe_angle_deg)
             or (used == "match" and match.overlap < self.config.keyframe_min_overlap)
         )
         # Also after a failed match (an ever older keyframe would fail every later match too), unless the scan
         # itself is too poor to be a reference (a blinded scanner).
-        if new_kf and (used == "match" or int(scan.valid_mask().sum()) >= self.match_config.min_points):
+        if new_kf and (used != "guess" or usable >= self.config.min_points_floor):
             self._new_keyframe(scan, static_mask, pose)
         else:
             new_kf = False
-        return LocalisationStep(scan.stamp_ns, pose, guess, used, new_kf, match, reason)
+        return LocalisationStep(stamp, pose, guess, used, new_kf, match, reason, rejected)
 
-    def _motion_guess(self, odom_pose: Pose2D | None) -> Pose2D:
-        """The laser's motion since the last scan: from odometry when given, else the last motion repeated."""
+    def _usable_count(self, scan: LaserScan) -> int:
+        """Beams a match can use: valid, within the matcher's range limits."""
+        r = scan.ranges
+        cfg = self.match_config
+        with np.errstate(invalid="ignore"):
+            use = scan.valid_mask() & (r >= cfg.min_range_m)
+            if cfg.max_range_m is not None:
+                use &= r <= cfg.max_range_m
+        return int(use.sum())
+
+    def _scaled_match_config(self, usable: int) -> ScanMatchConfig:
+        """The match settings with ``min_points`` lowered for sparse scans (``MapConfig.min_points_fraction``)."""
+        cfg = self.config
+        need = max(cfg.min_points_floor, min(self.match_config.min_points, round(cfg.min_points_fraction * usable)))
+        if need == self.match_config.min_points:
+            return self.match_config
+        cached = self._scaled_configs.get(need)
+        if cached is None:
+            cached = self._scaled_configs[need] = self.match_config.model_copy(update={"min_points": need})
+        return cached
+
+    def _distrust(self, match: MatchResult, pose: Pose2D, stamp_ns: int) -> str:
+        """Why ``match`` (giving the laser at ``pose`` in W) is not trusted; "" when it is."""
+        if not match.converged:
+            return match.reason or "match did not converge"
+        sigma = match.translation_sigma_max()
+        if sigma > self.config.max_match_sigma_m:
+            return f"match translation sigma {sigma:.3g} m > {self.config.max_match_sigma_m} m"
+        return self._implausible(pose, stamp_ns)
+
+    def _implausible(self, pose: Pose2D, stamp_ns: int) -> str:
+        """"implausible: ..." when reaching ``pose`` from the last trusted pose needs more than the platform's
+        speed or turn rate (a scan's worth of slack: 0.1 s), else ""."""
+        if self._trusted is None:
+            return ""
+        t_stamp, t_pose = self._trusted
+        dt = max((stamp_ns - t_stamp) * 1e-9, 0.0) + 0.1
+        rel = t_pose.between(pose)
+        speed = math.hypot(rel.x, rel.y) / dt
+        turn = math.degrees(abs(rel.theta)) / dt
+        if speed > self.config.max_speed_mps:
+            return f"implausible: {speed:.2f} m/s > max_speed_mps {self.config.max_speed_mps}"
+        if turn > self.config.max_turn_rate_dps:
+            return f"implausible: {turn:.0f} deg/s > max_turn_rate_dps {self.config.max_turn_rate_dps}"
+        return ""
+
+    def _recover(
+        self, scan: LaserScan, guess: Pose2D, static_mask: NDArray[np.bool_] | None, usable: int, stamp_ns: int
+    ) -> tuple[MatchResult, Pose2D] | None:
+        """Match ``scan`` against the map points around ``guess`` with a wider search; (match, pose in W) when
+        the result is trusted, else None."""
+        cfg = self.config
+        points = self.map_points()
+        if len(points) < cfg.min_points_floor:
+            return None
+        local = guess.inverse().transform_points(points)
+        near = (local**2).sum(axis=1) < cfg.recovery_radius_m**2
+        if int(near.sum()) < cfg.min_points_floor:
+            return None
+        base = self._scaled_match_config(min(usable, int(near.sum())))
+        wide = base.model_copy(
+            update={
+                "search_window_deg": max(base.search_window_deg, cfg.recovery_search_deg),
+                "max_error_m": max(base.max_error_m, cfg.recovery_max_error_m),
+            }
+        )
+        match = match_scans(local[near], scan, Pose2D(), wide, current_mask=static_mask)
+        pose = guess @ match.pose
+        if self._distrust(match, pose, stamp_ns) or match.overlap < 0.5:
+            return None
+        self.n_recovered += 1
+        return match, pose
+
+    def _mark_trusted(self, stamp_ns: int, pose: Pose2D) -> None:
+        """Remember the last trusted pose, and the laser's velocity (laser frame, per second) when the previous
+        trusted pose is one scan back (it feeds the guess when there is no odometry)."""
+        if self._trusted is not None:
+            t_stamp, t_pose = self._trusted
+            dt = (stamp_ns - t_stamp) * 1e-9
+            if 0.0 < dt <= 0.5:
+                rel = t_pose.between(pose)
+                self._velocity = (rel.x / dt, rel.y / dt, rel.theta / dt)
+            else:
+                self._velocity = None
+        self._trusted = (stamp_ns, pose)
+        if self._unlocalised_since is not None:
+            self.longest_unlocalised_s = max(self.longest_unlocalised_s, (stamp_ns - self._unlocalised_since) * 1e-9)
+            self._unlocalised_since = None
+
+    def _motion_guess(self, stamp_ns: int, odom_pose: Pose2D | None) -> Pose2D:
+        """The laser's motion since the last scan: from odometry when given; else the last trusted velocity,
+        decaying linearly to zero ``guess_decay_s`` after the last trusted scan (no blind extrapolation)."""
         if self.config.use_odometry and odom_pose is not None and self._last_odom is not None:
             return self._base_in_laser @ self._last_odom.between(odom_pose) @ self.laser_in_base
-        if len(self._poses) >= 2:
-            return Pose2D(*self._poses[-2]).between(Pose2D(*self._poses[-1]))
-        return Pose2D()
+        if self._velocity is None or not self._stamps or self._trusted is None:
+            return Pose2D()
+        dt = max((stamp_ns - self._stamps[-1]) * 1e-9, 0.0)
+        horizon = self.config.guess_decay_s
+        since = (self._stamps[-1] - self._trusted[0]) * 1e-9  # time already spent guessing
+        decay = max(0.0, 1.0 - since / horizon) if horizon > 0 else 0.0
+        vx, vy, w = self._velocity
+        return Pose2D(vx * dt * decay, vy * dt * decay, w * dt * decay)
 
-    def _record(self, stamp_ns: int, pose: Pose2D, used: str) -> None:
+    def _record(self, stamp_ns: int, pose: Pose2D, used: str, reason: str = "") -> None:
         self._poses.append((pose.x, pose.y, pose.theta))
         self._stamps.append(int(stamp_ns))
         self._used.append(used)
         self.steps_used[used] += 1
+        if used == "guess":
+            if reason:
+                key = _reason_key(reason)
+                self.guess_reasons[key] = self.guess_reasons.get(key, 0) + 1
+            if self._unlocalised_since is None:
+                self._unlocalised_since = self._trusted[0] if self._trusted is not None else int(stamp_ns)
+            self.longest_unlocalised_s = max(self.longest_unlocalised_s, (stamp_ns - self._unlocalised_since) * 1e-9)
+
+    def health(self) -> dict:
+        """Localisation health for ``summary.json``: scans, matched / recovered / guessed / rejected counts,
+        the longest stretch without a trusted pose [s], the most common reasons a match was not trusted, and
+        ``reliable`` (``MapConfig.reliable_fraction`` and ``unreliable_gap_s``)."""
+        n = len(self._stamps)
+        trusted = self.steps_used["first"] + self.steps_used["match"] + self.steps_used["recovered"]
+        fraction = trusted / n if n else 0.0
+        reasons = sorted(self.guess_reasons.items(), key=lambda kv: -kv[1])[:5]
+        return {
+            "scans": n,
+            "matched": self.steps_used["match"],
+            "recovered": self.steps_used["recovered"],
+            "guessed": self.steps_used["guess"],
+            "rejected": self.n_rejected,
+            "trusted_fraction": round(fraction, 4),
+            "longest_unlocalised_s": round(self.longest_unlocalised_s, 3),
+            "guess_reasons": dict(reasons),
+            "reliable": bool(
+                n > 0
+                and fraction >= self.config.reliable_fraction
+                and self.longest_unlocalised_s <= self.config.unreliable_gap_s
+            ),
+        }
 
     def _new_keyframe(self, scan: LaserScan, mask: NDArray[np.bool_] | None, pose: Pose2D) -> None:
-        self._keyframe = _Keyframe(scan, mask, pose)
+        self._keyframe = _Keyframe(scan, mask, pose, self._usable_count(scan))
         self.n_keyframes += 1
 
     # ------------------------------------------------------------------------------------------------ map

@@ -71,6 +71,15 @@ class Detection:
     measurement: RangeBearing
     colour_distance: float | None = None
     histogram: NDArray[np.float64] | None = None
+    #: Fraction [0, 1] of the detection's laser beams that the 3-scan test flagged moving; None: not known.
+    moving: float | None = None
+    #: Fraction [0, 1] of the detection's points that lay in the free space of a scan 0.5-1.5 s before (the
+    #: place was seen through: something walked in; :meth:`fusetrack.laser.frontend.LaserFrontEnd`); None: not
+    #: known.
+    free_space: float | None = None
+    #: The detector's confidence [0, 1] that this is a person (the learned detector's leg probability); None:
+    #: not given (the paper's detector).
+    score: float | None = None
 
 
 class TrackerConfig(BaseModel):
@@ -84,6 +93,29 @@ class TrackerConfig(BaseModel):
     confirm_window: int = Field(5, ge=1)  # N of M-of-N [steps]
     lost_timeout_s: float = Field(2.0, gt=0)  # no associated measurement for this long → lost [s]
     forget_after_s: float = Field(5.0, ge=0)  # a lost track stays in the output this long [s]
+    # Motion as evidence, not a gate (real clutter: table legs, bins and the occlusion edges of walls look like
+    # legs to any detector). With require_motion_evidence, a tentative track that has its M-of-N hits is
+    # confirmed only once one of its detections stood in free space (the place was seen through before:
+    # Detection.free_space >= free_space_fraction), or had motion_evidence_fraction of its beams flagged moving
+    # by the 3-scan test — motion_evidence_count such detections — or it has moved confirm_travel_m from where
+    # it was born; until then it stays
+    # tentative (it keeps its detections, so it starts no duplicate) and is dropped after lost_timeout_s
+    # without one. A confirmed track that stops keeps going.
+    require_motion_evidence: bool = False
+    free_space_fraction: float = Field(0.5, gt=0, le=1)  # [-]
+    motion_evidence_count: int = Field(1, ge=1)  # detections with motion evidence needed [-]
+    # A tentative track is confirmed only when the mean score of its detections (those that carry one) is at
+    # least this [-]: a weak detection seen often is still a weak detection. 0: off.
+    confirm_score: float = Field(0.0, ge=0, le=1)
+    # ... and a track whose mean score is at least this needs no motion evidence [-] (a person who stands or
+    # walks straight away from the laser, whose place was never seen through: the followed person). 1: off.
+    confident_score: float = Field(1.0, ge=0, le=1)
+    # Outputs (fusetrack track, the benchmark) report a confirmed track only while its last detection is at
+    # most this old [s]; it lives on unreported up to lost_timeout_s, so a person missed for a moment keeps
+    # their id without a coasting track counted where nobody is. None: report every confirmed track.
+    report_silent_s: float | None = Field(None, ge=0)
+    confirm_travel_m: float = Field(1.0, gt=0)  # [m]
+    motion_evidence_fraction: float = Field(1.0, gt=0, le=1)  # [-]
     init_speed_mps: float = Field(0.0, ge=0)  # a new track's speed [m/s]
     init_speed_std_mps: float = Field(0.5, gt=0)  # [m/s]: walking is 0-1.5 m/s
     init_heading_std_rad: float = Field(1.5, gt=0)  # [rad]: heading unknown at birth (mean: away from laser)
@@ -127,11 +159,18 @@ class Track:
     detections: tuple[int, ...] = ()
     colour_distance: float = float("nan")
     hits: int = 0
+    silent_s: float = 0.0  # time since its last associated detection [s]
 
     @property
     def position(self) -> NDArray[np.float64]:
         """(2,) world [m]."""
         return self.estimate.mean[:2]
+
+    def reported(self, config: TrackerConfig) -> bool:
+        """Whether outputs show this track: confirmed, and heard from within ``config.report_silent_s``."""
+        if self.state != CONFIRMED:
+            return False
+        return config.report_silent_s is None or self.silent_s <= config.report_silent_s
 
 
 @dataclass
@@ -148,6 +187,11 @@ class _Managed:
     n_colour: int = 0  # histograms learnt into colour_model
     used: tuple[int, ...] = ()
     lost_ns: int | None = None
+    born_xy: NDArray[np.float64] | None = None  # (2,) where it was born, tracking frame [m]
+    score_sum: float = 0.0  # sum of its detections' scores [-]
+    n_scored: int = 0  # detections with a score
+    travel_m: float = 0.0  # farthest it has been from born_xy [m]
+    n_moved: int = 0  # its detections with motion evidence
 
 
 class Tracker:
@@ -292,6 +336,8 @@ class Tracker:
             if got:
                 t.last_hit_ns = stamp_ns
                 t.n_hits += 1
+                if t.state == TENTATIVE:
+                    self._gather_evidence(t, [dets[i] for i in got])
                 for i in got:
                     self._learn_colour(t, dets[i])
 
@@ -459,6 +505,8 @@ class Tracker:
                      hits=deque([True], maxlen=cfg.confirm_window))
         t.n_hits = 1
         t.used = tuple(group)
+        t.born_xy = xy.copy()
+        self._gather_evidence(t, [dets[i] for i in group])
         for i in group:
             self._learn_colour(t, dets[i])
         fused = {dets[i].sensor for i in group} == {LASER, CAMERA}
@@ -513,8 +561,16 @@ class Tracker:
         for t in self._tracks:
             silent_s = (stamp_ns - t.last_hit_ns) * _NS
             if t.state == TENTATIVE:
-                if sum(t.hits) >= cfg.confirm_hits:
-                    t.state = CONFIRMED
+                waits = cfg.require_motion_evidence or cfg.confirm_score > 0
+                if t.n_hits >= cfg.confirm_hits and len(t.hits) >= cfg.confirm_window and waits:
+                    # passed M-of-N, waiting for evidence
+                    if self._has_evidence(t):
+                        t.state = CONFIRMED
+                    elif silent_s > cfg.lost_timeout_s:
+                        continue
+                elif sum(t.hits) >= cfg.confirm_hits:
+                    if self._has_evidence(t):
+                        t.state = CONFIRMED
                 elif len(t.hits) >= cfg.confirm_window:
                     continue  # not M hits in its first N steps: drop
             elif t.state == CONFIRMED and silent_s > cfg.lost_timeout_s:
@@ -576,6 +632,33 @@ class Tracker:
             old.id = t.id
         t.id = self.target_id  # type: ignore[assignment]
 
+    def _has_evidence(self, t: _Managed) -> bool:
+        """Whether a tentative track with its M-of-N hits may be confirmed (TrackerConfig: motion, score)."""
+        cfg = self.config
+        moved = t.n_moved >= cfg.motion_evidence_count or t.travel_m >= cfg.confirm_travel_m
+        confident = t.n_scored > 0 and t.score_sum / t.n_scored >= cfg.confident_score
+        if cfg.require_motion_evidence and not (moved or confident):
+            return False
+        return not (cfg.confirm_score > 0 and t.n_scored and t.score_sum / t.n_scored < cfg.confirm_score)
+
+    def _gather_evidence(self, t: _Managed, got: list[Detection]) -> None:
+        """Update a tentative track's evidence: its travel from birth, moving or seen-through detections, and
+        its detections' scores."""
+        for d in got:
+            if d.score is not None:
+                t.score_sum += float(d.score)
+                t.n_scored += 1
+        if t.born_xy is not None:
+            xy = t.filter.estimate().mean[:2]
+            t.travel_m = max(t.travel_m, float(np.hypot(*(xy - t.born_xy))))
+        cfg = self.config
+        if any(
+            (d.moving is not None and d.moving >= cfg.motion_evidence_fraction)
+            or (d.free_space is not None and d.free_space >= cfg.free_space_fraction)
+            for d in got
+        ):
+            t.n_moved += 1
+
     def _snapshot(self, t: _Managed) -> Track:
         return Track(
             id=t.id,
@@ -585,4 +668,5 @@ class Tracker:
             detections=tuple(self._input_index[i] for i in t.used),  # indices into the caller's list
             colour_distance=t.target_d,
             hits=t.n_hits,
+            silent_s=(self._last_stamp - t.last_hit_ns) * _NS if self._last_stamp is not None else 0.0,
         )

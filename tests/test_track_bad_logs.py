@@ -1,0 +1,168 @@
+"""``fusetrack track`` on logs that go wrong the way real logs do (issue 6): mostly empty scans, a pose jump, a
+10-beam scanner, an all-zero first scan, repeated and out-of-order stamps, a narrow scanner without odometry.
+
+Each log is a simulated run (ground truth known) written as a ROS 2 bag, then damaged. The run must finish,
+say what was wrong (one line on stderr, ``summary.json``), and write no NaN.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fusetrack.experiments.track_log import track_log
+from fusetrack.io.base import Message
+from fusetrack.io.writer import BagWriter
+from fusetrack.sim.config import LaserConfig, SimConfig
+from fusetrack.sim.reader import SimulationReader
+from fusetrack.sim.truth import simulate_truth
+
+SEED, DURATION_S = 3, 15.0
+
+
+@pytest.fixture(scope="module")
+def scans() -> list:
+    """The scans of a simulated two-rooms run (LMS-200, 10 Hz), no odometry."""
+    reader = SimulationReader("two-rooms", SEED, DURATION_S, with_camera=False)
+    return [m.data for m in reader.messages(["/scan"])]
+
+
+def _write(path: Path, scans: list) -> Path:
+    with BagWriter(path) as writer:
+        for s in scans:
+            writer.write(Message("/scan", int(s.stamp_ns), s))
+    return path
+
+
+def _no_nan(out: Path) -> None:
+    for name in ("tracks.csv", "trajectory.csv", "map.csv"):
+        with (out / name).open() as f:
+            rows = list(csv.reader(f))[1:]
+        for row in rows:
+            for cell in row:
+                assert cell.lower() not in ("nan", "inf", "-inf"), f"{name}: {row}"
+    text = (out / "summary.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+
+
+def _blank(scan, value: float = float("nan")):  # noqa: ANN001, ANN202
+    return dataclasses.replace(scan, ranges=np.full_like(scan.ranges, value))
+
+
+def test_mostly_empty_scans_finish_and_say_so(tmp_path: Path, scans: list, capsys: pytest.CaptureFixture) -> None:
+    rng = np.random.default_rng(0)
+    blank = rng.random(len(scans)) < 0.7
+    damaged = [_blank(s) if b else s for s, b in zip(scans, blank, strict=True)]
+    summary = track_log(_write(tmp_path / "bag", damaged), tmp_path / "out", odom_topic=None)
+    health = summary["localisation"]
+    assert not health["reliable"]
+    assert health["guessed"] >= 0.6 * len(scans)
+    err = capsys.readouterr().err
+    assert sum("localisation unreliable" in line for line in err.splitlines()) == 1
+    _no_nan(tmp_path / "out")
+
+
+def test_one_scan_from_elsewhere_is_rejected(tmp_path: Path, scans: list) -> None:
+    """Scan 60 is replaced by one 1.5 m and 40° away (a match would jump at 15 m/s): it is rejected, and
+    the laser path stays within the platform's speed."""
+    far = scans[60 + 25]
+    damaged = list(scans)
+    damaged[60] = dataclasses.replace(far, stamp_ns=scans[60].stamp_ns, ranges=np.roll(far.ranges, 80))
+    summary = track_log(_write(tmp_path / "bag", damaged), tmp_path / "out", odom_topic=None)
+    assert summary["localisation"]["rejected"] + summary["localisation"]["guessed"] >= 1
+    with (tmp_path / "out" / "trajectory.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    xy = np.array([[float(r["x_m"]), float(r["y_m"])] for r in rows])
+    t = np.array([int(r["stamp_ns"]) for r in rows]) * 1e-9
+    speed = np.linalg.norm(np.diff(xy, axis=0), axis=1) / np.diff(t)
+    assert speed.max() <= 2.0  # MapConfig.max_speed_mps
+    _no_nan(tmp_path / "out")
+
+
+def test_ten_beam_scanner(tmp_path: Path, scans: list) -> None:
+    idx = np.linspace(0, scans[0].n_beams - 1, 10).round().astype(int)
+    step = (idx[1] - idx[0]) * scans[0].angle_increment
+    damaged = [dataclasses.replace(s, ranges=s.ranges[idx].copy(), angle_increment=step) for s in scans]
+    summary = track_log(_write(tmp_path / "bag", damaged), tmp_path / "out", odom_topic=None)
+    assert summary["scans"] == len(scans) - 1
+    assert summary["tracks"] == 0  # 10 beams over 180° cannot show a leg
+    _no_nan(tmp_path / "out")
+
+
+def test_an_all_zero_first_scan_does_not_become_the_reference(tmp_path: Path, scans: list) -> None:
+    """mit-csail.clf starts with an all-zero scan; before the fix every later pose was guessed."""
+    damaged = [_blank(scans[0], 0.0), *scans[1:]]
+    summary = track_log(_write(tmp_path / "bag", damaged), tmp_path / "out", odom_topic=None)
+    health = summary["localisation"]
+    assert health["guessed"] == 1 and health["matched"] == len(scans) - 2 and health["reliable"]
+    truth = simulate_truth("two-rooms", SEED, DURATION_S)
+    person = truth.people[truth.target_id]
+    with (tmp_path / "out" / "tracks.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert summary["tracks"] == 1 and len(rows) > 0.8 * len(scans)
+    with (tmp_path / "out" / "trajectory.csv").open() as f:
+        poses = {int(r["stamp_ns"]): (float(r["x_m"]), float(r["y_m"])) for r in csv.DictReader(f)}
+    k = {int(s): i for i, s in enumerate(truth.stamps_ns)}
+    # frame-free: the track's distance from the laser against the truth's (the COG lies ~5 cm short)
+    err = [
+        math.hypot(float(r["x_m"]) - poses[int(r["stamp_ns"])][0], float(r["y_m"]) - poses[int(r["stamp_ns"])][1])
+        - float(np.linalg.norm(person[k[int(r["stamp_ns"])], :2] - truth.laser_pose[k[int(r["stamp_ns"])], :2]))
+        for r in rows
+    ]
+    assert abs(float(np.median(err))) < 0.1
+    _no_nan(tmp_path / "out")
+
+
+def test_repeated_and_out_of_order_stamps_are_skipped(
+    tmp_path: Path, scans: list, capsys: pytest.CaptureFixture
+) -> None:
+    damaged = list(scans)
+    damaged.insert(20, scans[20])  # the same scan twice
+    damaged[40], damaged[41] = damaged[41], damaged[40]  # two scans swapped
+    bag = tmp_path / "bag"
+    with BagWriter(bag) as writer:  # record times in order, header stamps as damaged
+        for k, s in enumerate(damaged):
+            writer.write(Message("/scan", int(scans[0].stamp_ns) + k * 100_000_000, s))
+    summary = track_log(bag, tmp_path / "out", odom_topic=None)
+    assert summary["skipped_scans"] == 2
+    assert "repeats" in summary["skip_reason"]
+    assert sum("scans skipped" in line for line in capsys.readouterr().err.splitlines()) == 1
+    _no_nan(tmp_path / "out")
+
+
+def test_narrow_scanner_without_odometry_follows_the_person(tmp_path: Path) -> None:
+    """The kept-aside outdoor log's scanner (245 beams over 85°, 5.6 m, 10 Hz) and no odometry: the followed
+    person is one track, at the true distance, through the run."""
+    laser = LaserConfig(fov_deg=85.0, resolution_deg=85.0 / 244, range_max_m=5.6, noise_std_m=0.01)
+    config = SimConfig(laser=laser)
+    duration = 40.0
+    reader = SimulationReader("two-rooms", 5, duration, config, with_camera=False)
+    summary = track_log(_write(tmp_path / "bag", [m.data for m in reader.messages(["/scan"])]), tmp_path / "out")
+    assert summary["odom_topic"] is None
+    truth = simulate_truth("two-rooms", 5, duration, 0.1, config)
+    person = truth.people[truth.target_id]
+    with (tmp_path / "out" / "tracks.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    with (tmp_path / "out" / "trajectory.csv").open() as f:
+        poses = {int(r["stamp_ns"]): (float(r["x_m"]), float(r["y_m"])) for r in csv.DictReader(f)}
+    k = {int(s): i for i, s in enumerate(truth.stamps_ns)}
+    ids: dict[str, int] = {}
+    near = 0
+    for r in rows:
+        i = k[int(r["stamp_ns"])]
+        rng = math.hypot(float(r["x_m"]) - poses[int(r["stamp_ns"])][0], float(r["y_m"]) - poses[int(r["stamp_ns"])][1])
+        true = float(np.linalg.norm(person[i, :2] - truth.laser_pose[i, :2]))
+        if abs(rng - true) < 0.3:
+            near += 1
+            ids[r["track_id"]] = ids.get(r["track_id"], 0) + 1
+    scans = summary["scans"]
+    assert near > 0.8 * scans  # the person is tracked in most scans ...
+    assert max(ids.values()) > 0.8 * scans  # ... by one track
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["localisation"]["reliable"]
+    _no_nan(tmp_path / "out")
