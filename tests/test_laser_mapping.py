@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -220,3 +221,48 @@ def test_carmen_intel_localisation_against_gmapping(shared_data):
     assert loc.steps_used["match"] >= 0.95 * 299
     assert np.median(t) < 0.03 and np.degrees(np.median(r)) < 0.5
     assert np.mean(t < 0.1) > 0.95
+
+
+def test_without_odometry_the_guess_decays_to_standing_still(run):
+    """30 blank scans (3 s) in the middle of a run without odometry: the guess repeats the last trusted
+    velocity, decaying linearly to zero over ``guess_decay_s`` = T = 0.5 s: at the j-th blank scan it moves
+    v · dt · (1 − j dt / T), in all v · dt · Σ_{j<T/dt} (1 − j dt / T) = 0.3 s · v at dt = 0.1 s, not v · 3 s as a
+    constant-velocity guess would; afterwards the matcher takes over again from a fresh keyframe."""
+    blank = range(150, 180)
+    messages = []
+    for m in run.messages:
+        if m.topic != "/scan":
+            continue
+        k = len(messages)
+        if k in blank:
+            m = dataclasses.replace(m, data=dataclasses.replace(m.data, ranges=np.full_like(m.data.ranges, np.nan)))
+        messages.append(m)
+    loc = localise(iter(messages), LaserLocaliser(MapConfig(use_odometry=False)), odom_topic=None)
+    est = loc.trajectory()
+    speed = float(np.linalg.norm(run.truth[149, :2] - run.truth[148, :2]) / 0.1)
+    moved = float(np.linalg.norm(est[blank.stop - 1, :2] - est[blank.start - 1, :2]))
+    dt, horizon = 0.1, 0.5
+    decayed = speed * dt * sum(1 - j * dt / horizon for j in range(round(horizon / dt)))
+    assert moved == pytest.approx(decayed, abs=0.01)
+    health = loc.health()
+    assert health["guessed"] == len(blank) and not health["reliable"]
+    assert health["longest_unlocalised_s"] == pytest.approx(3.0, abs=0.11)
+    # after the gap, matching resumes against the first scan after it
+    assert all(u != "guess" for u in loc._used[blank.stop + 1 :])
+
+
+def test_a_match_beyond_the_platform_limits_is_rejected(run):
+    """A scan from 25 scans later (0.57 m on, 2.6 s of driving, given 0.1 s after the last) converges but implies a
+    speed above ``max_speed_mps``: it is rejected, counted, and the pose follows the guess; the recovery
+    against the map finds the same impossible pose and is refused too."""
+    scans = run.scans[:60]
+    odd = dataclasses.replace(run.scans[60 + 25], stamp_ns=run.scans[60].stamp_ns)
+    loc = LaserLocaliser(MapConfig(use_odometry=False, max_speed_mps=1.0))
+    for s in scans:
+        loc.update(s)
+    step = loc.update(odd)
+    assert step.match is not None and step.match.converged  # the match itself is good ...
+    assert step.used == "guess" and step.rejected and step.reason.startswith("implausible")  # ... but impossible
+    assert loc.health()["rejected"] == 1
+    jump = float(np.hypot(step.pose.x - loc.trajectory()[-2, 0], step.pose.y - loc.trajectory()[-2, 1]))
+    assert jump < 0.15

@@ -75,7 +75,7 @@ def test_one_scan_from_elsewhere_is_rejected(tmp_path: Path, scans: list) -> Non
     damaged = list(scans)
     damaged[60] = dataclasses.replace(far, stamp_ns=scans[60].stamp_ns, ranges=np.roll(far.ranges, 80))
     summary = track_log(_write(tmp_path / "bag", damaged), tmp_path / "out", odom_topic=None)
-    assert summary["localisation"]["rejected"] + summary["localisation"]["guessed"] >= 1
+    assert summary["localisation"]["rejected"] >= 1
     with (tmp_path / "out" / "trajectory.csv").open() as f:
         rows = list(csv.DictReader(f))
     xy = np.array([[float(r["x_m"]), float(r["y_m"])] for r in rows])

@@ -228,3 +228,48 @@ def test_a_laser_only_track_does_not_count_camera_frames_as_misses():
 
     assert run(tell=True) == CONFIRMED
     assert run(tell=False) != CONFIRMED  # 1 hit in 3 steps never reaches 3 of 5
+
+
+# ----------------------------------------------------------------------------------------- real-log evidence
+def _clutter_run(score: float, free: float | None, steps: int = 30, stop_after: int | None = None) -> list[list]:
+    """A detection 2 m ahead of a laser at the origin every 0.1 s, with the given detector score and seen-through
+    fraction; ``stop_after``: no detections after this many steps. Returns every step's tracks."""
+    from fusetrack.experiments.track_log import real_tracker_config
+
+    tr = Tracker(real_tracker_config(), "EKF", rng=np.random.default_rng(0))
+    out = []
+    for k in range(steps):
+        stamp = 1_000_000_000 + k * 100_000_000
+        dets = []
+        if stop_after is None or k < stop_after:
+            z = RangeBearing(LASER, np.array([2.0, 0.0]), np.diag([0.013**2, 0.005**2]), stamp)
+            dets = [Detection(LASER, z, free_space=free, score=score)]
+        out.append(tr.step(stamp, Pose2D(), dets, reporting=[LASER]))
+    return out
+
+
+def _first_confirmed(run: list[list]) -> int | None:
+    return next((k for k, tracks in enumerate(run) if any(t.state == CONFIRMED for t in tracks)), None)
+
+
+def test_static_clutter_is_never_confirmed_but_a_seen_through_or_confident_one_is():
+    """real_tracker_config: 5 hits in 7 steps, mean score >= 0.3, and 4 seen-through detections (or a mean score
+    >= 0.85). Counted from the birth step 0, the 5th hit is step 4."""
+    assert _first_confirmed(_clutter_run(0.5, 0.0)) is None  # a table leg: scored, never seen through
+    assert _first_confirmed(_clutter_run(0.5, None)) is None  # motion unknown is no evidence either
+    assert _first_confirmed(_clutter_run(0.5, 1.0)) == 4  # someone walked in
+    assert _first_confirmed(_clutter_run(0.9, 0.0)) == 4  # a clear pair of legs standing still
+    assert _first_confirmed(_clutter_run(0.2, 1.0)) is None  # seen through, but not leg-like enough
+
+
+def test_a_person_who_stops_keeps_the_track_and_a_silent_one_is_reported_briefly():
+    run = _clutter_run(0.5, 1.0, steps=40, stop_after=20)
+    ids = {t.id for tracks in run[4:20] for t in tracks if t.state == CONFIRMED}
+    assert len(ids) == 1  # one track, confirmed, through the detections
+    from fusetrack.experiments.track_log import real_tracker_config
+
+    cfg = real_tracker_config()
+    reported = [any(t.reported(cfg) for t in tracks) for tracks in run]
+    # the last detection at step 19: reported while silent <= 0.4 s (steps 20-23), then not; lost after 1 s
+    assert reported[19:24] == [True] * 5 and not any(reported[24:])
+    assert all(t.state != CONFIRMED for t in run[30])

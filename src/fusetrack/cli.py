@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -100,10 +101,22 @@ def _map_config(args: argparse.Namespace) -> object:
 
 
 def _cmd_evaluate_benchmark(args: argparse.Namespace) -> int:
+    from fusetrack.errors import InputError
     from fusetrack.evaluation.benchmark import evaluate_benchmark, format_benchmark_table
 
+    sector = None
+    if args.sector is not None:
+        try:
+            lo, hi = (float(v) for v in args.sector.split(","))
+        except ValueError:
+            raise InputError(f"--sector {args.sector!r}: expected MIN,MAX in degrees, e.g. -80,12") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise InputError(f"--sector {args.sector!r}: MIN must be below MAX (degrees)")
+        sector = (lo, hi)
     result = evaluate_benchmark(
         args.bag,
+        sector_deg=sector,
+        all_scans=args.all_scans,
         scan_topic=args.scan_topic,
         target_id=args.target,
         odom_topic=None if args.odom_topic == "none" else args.odom_topic,
@@ -242,6 +255,19 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="score only this person id (person following: other tracks are not false positives)",
+    )
+    e.add_argument(
+        "--sector",
+        default=None,
+        metavar="MIN,MAX",
+        help="score only truth and tracks at these bearings [deg, laser frame]; Leigh et al. used -80,12 on their "
+        "general-tracking sets (default: every bearing)",
+    )
+    e.add_argument(
+        "--all-scans",
+        action="store_true",
+        help="every scan is a frame: tracks on scans without truth are false positives, as Leigh et al.'s "
+        "clear_mot.py (default: the annotated scans)",
     )
     _add_log_options(e)
     e.add_argument("--json", action="store_true", help="print one JSON object")

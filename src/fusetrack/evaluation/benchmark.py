@@ -367,8 +367,13 @@ def format_benchmark_table(result: Mapping[str, Any]) -> str:
 
     what = f"target person {result.get('target_id')}" if following else "all people"
     title = f"CLEAR MOT, {what}, match within {result.get('threshold_m', MATCH_THRESHOLD_M):g} m"
+    sector = result.get("sector_deg")
+    title += f", bearings {sector[0]:g}..{sector[1]:g} deg" if sector else ", every bearing"
+    title += ", every scan a frame" if result.get("all_scans") else ", annotated scans"
     ref = "person-following" if following else "moving-robot"
     note = f"Leigh et al.: ICRA 2015, over their {ref} bags; — = not published."
+    if not following:
+        note += " They scored bearings -80..12 deg only, every scan a frame (--sector -80,12 --all-scans)."
     return "\n".join([title, line(head), "  ".join("-" * w for w in widths), *map(line, rows), note])
 
 
@@ -418,7 +423,7 @@ def evaluate_benchmark(
         elif odom_topic is not None and odom_topic not in reader.topics():
             raise InputError(f"{path}: no odometry topic {odom_topic}")
         tracker = Tracker(
-            tracker_config or real_tracker_config(), filter_name, n_particles, np.random.default_rng(seed)
+            tracker_config or real_tracker_config(detector), filter_name, n_particles, np.random.default_rng(seed)
         )
         for tracked in track_stream(
             reader,

@@ -177,6 +177,8 @@ class _MonotonicScans(Reader):
                     self._stats["skipped_scans"] += 1
                     continue
                 last = stamp
+                # an id can be reused once its scan is freed: re-insert so the newest entry is the last one
+                self._origin.pop(id(msg.data), None)
                 self._origin[id(msg.data)] = (index, int(msg.stamp_ns))
                 if len(self._origin) > 64:  # only the last few scans are ever asked for
                     del self._origin[next(iter(self._origin))]
@@ -214,7 +216,8 @@ def track_log(
 
     out = Path(out_dir)
     t_wall = time.perf_counter()
-    tracker = Tracker(tracker_config or real_tracker_config(), filter_name, n_particles, np.random.default_rng(seed))
+    config = tracker_config or real_tracker_config(detector)
+    tracker = Tracker(config, filter_name, n_particles, np.random.default_rng(seed))
     rows: list[list] = []
     tracks_xy: dict[int, list[tuple[float, float]]] = {}
     n_steps = n_detections = 0
@@ -332,24 +335,27 @@ def track_rows(tracked: TrackedScan, first_ns: int, tracks_xy: dict[int, list[tu
     return rows
 
 
-def real_tracker_config() -> TrackerConfig:
-    """The tracker settings for real logs with the learned detector (colour off: the laser alone).
+def real_tracker_config(detector: str = "learned") -> TrackerConfig:
+    """The tracker settings for real logs (colour off: the laser alone); with ``detector="paper"`` the paper's
+    M-of-N life cycle (its detections are moving legs already, with no score or seen-through fraction).
 
-    Chosen on ``general_tracking_moving_1`` (CLEAR MOT) and ``negative_2`` (false track-seconds), the two
-    logs issue 6 gives for tuning (docs/tracking_real.md has the sweep): a track is confirmed after 5 hits
-    in its first 7 scans, a mean leg probability of at least 0.3, and motion evidence (3 detections where
-    the laser saw through 0.5-1.5 s before, or 1 m of travel) unless its mean leg probability is 0.85 or
-    more (a clear pair of legs: a person who stands, or walks straight away from the robot, whose place is
-    never seen through); it is reported while its last detection is at most 0.4 s old and kept, unreported,
-    for 1 s without one.
+    For the learned detector, chosen on ``general_tracking_moving_1`` (CLEAR MOT) and ``negative_2`` (false
+    track-seconds), the two logs issue 6 gives for tuning (docs/tracking_real.md has the sweep): a track is
+    confirmed after 5 hits in its first 7 scans, a mean leg probability of at least 0.3, and motion evidence
+    (4 detections where the laser saw through 0.5-1.5 s before, or 1 m of travel) unless its mean leg
+    probability is 0.85 or more (a clear pair of legs: a person who stands, or walks straight away from the
+    robot, whose place is never seen through); it is reported while its last detection is at most 0.4 s old
+    and kept, unreported, for 1 s without one.
     """
+    if detector == "paper":
+        return TrackerConfig(use_colour=False)
     return TrackerConfig(
         use_colour=False,
         confirm_hits=5,
         confirm_window=7,
         confirm_score=0.3,
         require_motion_evidence=True,
-        motion_evidence_count=3,
+        motion_evidence_count=4,
         confident_score=0.85,
         lost_timeout_s=1.0,
         report_silent_s=0.4,

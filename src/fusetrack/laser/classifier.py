@@ -383,17 +383,13 @@ class LegClassifier:
         n = x.shape[0]
         if n == 0:
             return np.zeros(0)
-        x = x.astype(np.float32)  # scikit-learn's trees compare float32 features with float64 thresholds
-        node = np.repeat(self.node_offset[:-1], n)  # (T·n,) tree-major
-        row = np.tile(np.arange(n), self.n_trees)
-        live = np.flatnonzero(~self._leaf[node])  # descents not yet at a leaf
-        while len(live):
-            nd = node[live]
-            go_left = x[row[live], self._feature[nd]] <= self.threshold[nd]
-            nd = np.where(go_left, self._left[nd], self._right[nd])
-            node[live] = nd
-            live = live[~self._leaf[nd]]
-        return self.leaf_probability[node].reshape(self.n_trees, n).mean(axis=0)
+        x = np.ascontiguousarray(x, dtype=np.float32)  # sklearn's trees compare float32 features, float64 thresholds
+        out = np.zeros(n)
+        _forest_kernel()(
+            x, self.node_offset[:-1], self._left, self._right, self._feature, self.threshold,
+            self.leaf_probability, self._leaf, out,
+        )
+        return out
 
     # ----------------------------------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:
@@ -467,6 +463,31 @@ class LegClassifier:
 
 
 _DEFAULT: LegClassifier | None = None
+_FOREST_KERNEL = None
+
+
+def _forest_kernel():  # noqa: ANN202 - a numba dispatcher
+    """The compiled descent of every row through every tree (mean leaf probability), built on first use."""
+    global _FOREST_KERNEL
+    if _FOREST_KERNEL is None:
+        import numba
+
+        @numba.njit(cache=True)
+        def descend(x, roots, left, right, feature, threshold, leaf_probability, is_leaf, out):  # noqa: ANN001, ANN202
+            for i in range(x.shape[0]):
+                total = 0.0
+                for t in range(roots.shape[0]):
+                    node = roots[t]
+                    while not is_leaf[node]:
+                        if x[i, feature[node]] <= threshold[node]:
+                            node = left[node]
+                        else:
+                            node = right[node]
+                    total += leaf_probability[node]
+                out[i] = total / roots.shape[0]
+
+        _FOREST_KERNEL = descend
+    return _FOREST_KERNEL
 
 
 # --------------------------------------------------------------------------------------------- people

@@ -122,6 +122,11 @@ class MapConfig(BaseModel):
     #: put into the map.
     max_match_sigma_m: float = Field(default=0.05, gt=0.0)
 
+    #: Scans with more beams than this are matched on every k-th beam (k = ⌈N / this⌉) [-]: the 768 beams of
+    #: the leg_tracker bags' 270° scanner cost twice the time of 384 in PMICP for no accuracy a tracker needs
+    #: (a 0.7° step still puts 80 points on a wall 3 m long at 3 m). The map still gets every beam.
+    match_max_beams: int = Field(default=400, ge=10)
+
     # --- failing safe (real logs: sparse, narrow scans, no odometry) ------------------------------------
     #: The platform's top speed [m/s]: a match implying a faster laser motion since the last trusted pose is
     #: rejected (counted as ``rejected``). Person followers drive at 0.3-1.5 m/s; 2 m/s leaves room for noise.
@@ -143,6 +148,9 @@ class MapConfig(BaseModel):
     recovery_max_error_m: float = Field(default=1.0, gt=0.0)
     #: Map points within this range of the guess feed the recovery match [m].
     recovery_radius_m: float = Field(default=8.0, gt=0.0)
+    #: At most one recovery attempt per this many scans [-]: on a log where most matches fail (a sparse outdoor
+    #: scan), a map match at every scan would cost more than the rest of the front end.
+    recovery_every_scans: int = Field(default=3, ge=1)
     #: A run is reported unreliable (one warning line, ``summary.json``) when fewer than this fraction of scans
     #: were matched, or the longest unlocalised stretch exceeds ``unreliable_gap_s`` [-, s].
     reliable_fraction: float = Field(default=0.8, ge=0.0, le=1.0)

@@ -284,13 +284,15 @@ class LaserFrontEnd:
                 if abs(stamps[k] - (stamp - lookback * 1e9)) > 0.25e9 or stamps[k] >= stamp:
                     continue
                 _, old, old_pose, rho = self._history[k]
-                to_old = old_pose.between(pose)
-                for i, leg in enumerate(legs):
-                    inside = inside_free_space(
-                        old, to_old.transform_points(leg.points), SEEN_THROUGH_MARGIN_M, 2, rho
-                    )
-                    f = float(inside.mean()) if len(inside) else np.nan
-                    out[i] = f if not np.isfinite(out[i]) else max(out[i], f)
+                points = np.concatenate([leg.points for leg in legs])
+                owner = np.repeat(np.arange(len(legs)), [len(leg.points) for leg in legs])
+                inside = inside_free_space(
+                    old, old_pose.between(pose).transform_points(points), SEEN_THROUGH_MARGIN_M, 2, rho
+                )
+                counts = np.bincount(owner, minlength=len(legs))
+                with np.errstate(invalid="ignore"):
+                    f = np.bincount(owner, weights=inside, minlength=len(legs)) / counts
+                out = np.where(np.isfinite(out), np.fmax(out, f), f)
         self._history.append((stamp, scan, pose, free_space_ranges(scan)))
         return out
 

@@ -25,6 +25,7 @@ between two odometry poses O₁, O₂ is B⁻¹ (O₁⁻¹ O₂) B.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from collections.abc import Iterable
@@ -115,6 +116,8 @@ class LaserLocaliser:
         self._velocity: tuple[float, float, float] | None = None  # last trusted motion [m/s, m/s, rad/s], laser frame
         self._unlocalised_since: int | None = None
         self._scaled_configs: dict[int, ScanMatchConfig] = {}
+        self._decimation_cache: tuple | None = None  # (scan, mask, decimated scan, decimated mask)
+        self._since_recovery = 1 << 30  # failed scans since the last recovery attempt
         # Voxel map: cell key → row; per-row sums of x, y and point counts.
         self._cells: dict[int, int] = {}
         self._sums = np.zeros((1024, 2))
@@ -180,13 +183,15 @@ class LaserLocaliser:
             self._mark_trusted(stamp, guess)
             return LocalisationStep(stamp, guess, guess, "first", True, None)
         kf = self._keyframe
+        ref, ref_mask = self._decimated(kf.scan, kf.mask)
+        cur, cur_mask = self._decimated(scan, static_mask)
         match = match_scans(
-            kf.scan,
-            scan,
+            ref,
+            cur,
             kf.pose.between(guess),
-            self._scaled_match_config(min(usable, kf.usable)),
-            reference_mask=kf.mask,
-            current_mask=static_mask,
+            self._scaled_match_config(min(self._usable_count(ref), self._usable_count(cur))),
+            reference_mask=ref_mask,
+            current_mask=cur_mask,
         )
         pose = kf.pose @ match.pose
         reason = self._distrust(match, pose, stamp)
@@ -207,18 +212,41 @@ class LaserLocaliser:
             self._mark_trusted(stamp, pose)
         rel = kf.pose.between(pose)
         new_kf = (
-            used == "recovered"
+            # re-anchor: after a failed match the next scan matches this one, 0.1 s away, not a stale one; but not
+            # on a scan whose match was implausible: it may be the one bad scan (a reflection, a bump)
+            (used != "match" and not rejected)
             or math.hypot(rel.x, rel.y) > self.config.keyframe_distance_m
             or abs(rel.theta) > math.radians(self.config.keyframe_angle_deg)
             or (used == "match" and match.overlap < self.config.keyframe_min_overlap)
         )
-        # Also after a failed match (an ever older keyframe would fail every later match too), unless the scan
-        # itself is too poor to be a reference (a blinded scanner).
-        if new_kf and (used != "guess" or usable >= self.config.min_points_floor):
+        # Also after a failed match (an ever older keyframe would fail every later match too: without odometry
+        # the guess stands still while the robot drives on), unless the scan itself is too poor to be a
+        # reference (a blinded scanner).
+        if new_kf and (used != "guess" or (usable >= self.config.min_points_floor and not rejected)):
             self._new_keyframe(scan, static_mask, pose)
         else:
             new_kf = False
         return LocalisationStep(stamp, pose, guess, used, new_kf, match, reason, rejected)
+
+    def _decimated(
+        self, scan: LaserScan, mask: NDArray[np.bool_] | None
+    ) -> tuple[LaserScan, NDArray[np.bool_] | None]:
+        """``scan`` (and its mask) on every k-th beam when it has more than ``match_max_beams``."""
+        k = -(-scan.n_beams // self.config.match_max_beams)
+        if k <= 1:
+            return scan, mask
+        cached = self._decimation_cache
+        if cached is not None and cached[0] is scan and cached[1] is mask:
+            return cached[2], cached[3]
+        out = dataclasses.replace(
+            scan,
+            ranges=np.ascontiguousarray(scan.ranges[::k]),
+            angle_increment=scan.angle_increment * k,
+            intensities=np.zeros(0, np.float32),
+        )
+        out_mask = None if mask is None else np.ascontiguousarray(mask[::k])
+        self._decimation_cache = (scan, mask, out, out_mask)
+        return out, out_mask
 
     def _usable_count(self, scan: LaserScan) -> int:
         """Beams a match can use: valid, within the matcher's range limits."""
@@ -252,11 +280,11 @@ class LaserLocaliser:
 
     def _implausible(self, pose: Pose2D, stamp_ns: int) -> str:
         """"implausible: ..." when reaching ``pose`` from the last trusted pose needs more than the platform's
-        speed or turn rate (a scan's worth of slack: 0.1 s), else ""."""
+        speed or turn rate (half a 10 Hz scan of slack: 0.05 s), else ""."""
         if self._trusted is None:
             return ""
         t_stamp, t_pose = self._trusted
-        dt = max((stamp_ns - t_stamp) * 1e-9, 0.0) + 0.1
+        dt = max((stamp_ns - t_stamp) * 1e-9, 0.0) + 0.05
         rel = t_pose.between(pose)
         speed = math.hypot(rel.x, rel.y) / dt
         turn = math.degrees(abs(rel.theta)) / dt
@@ -272,6 +300,10 @@ class LaserLocaliser:
         """Match ``scan`` against the map points around ``guess`` with a wider search; (match, pose in W) when
         the result is trusted, else None."""
         cfg = self.config
+        self._since_recovery += 1
+        if self._since_recovery < cfg.recovery_every_scans:
+            return None
+        self._since_recovery = 0
         points = self.map_points()
         if len(points) < cfg.min_points_floor:
             return None
@@ -279,7 +311,8 @@ class LaserLocaliser:
         near = (local**2).sum(axis=1) < cfg.recovery_radius_m**2
         if int(near.sum()) < cfg.min_points_floor:
             return None
-        base = self._scaled_match_config(min(usable, int(near.sum())))
+        scan, static_mask = self._decimated(scan, static_mask)
+        base = self._scaled_match_config(min(self._usable_count(scan), int(near.sum())))
         wide = base.model_copy(
             update={
                 "search_window_deg": max(base.search_window_deg, cfg.recovery_search_deg),

@@ -192,6 +192,8 @@ class _Managed:
     n_scored: int = 0  # detections with a score
     travel_m: float = 0.0  # farthest it has been from born_xy [m]
     n_moved: int = 0  # its detections with motion evidence
+    version: int = 0  # bumped at every predict / update of its filter
+    cached: tuple[int, Estimate] | None = None  # (version, the filter's estimate then)
 
 
 class Tracker:
@@ -305,6 +307,7 @@ class Tracker:
         active = [t for t in self._tracks if t.state != LOST]
         for t in active:
             t.filter.predict(stamp_ns)
+            t.version += 1
             t.used = ()
 
         laser_idx = [i for i, d in enumerate(dets) if d.sensor == LASER]
@@ -330,6 +333,7 @@ class Tracker:
             target_colour = colour if (t.id == self.target_id) else None
             if ms:
                 t.filter.update(ms, laser_pose, target_colour)
+                t.version += 1
             t.used = tuple(got)
             if got or self._observes(t, reporting):
                 t.hits.append(bool(got))
@@ -374,7 +378,7 @@ class Tracker:
     def _predicted(self, t: _Managed, pose: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         from fusetrack.filters.models import range_bearing, range_bearing_jacobian
 
-        est = t.filter.estimate()
+        est = self._estimate(t)
         zp = range_bearing(est.mean, pose)[0]
         J = range_bearing_jacobian(est.mean, pose)[0][:, :2]
         P = np.asarray(est.covariance, dtype=np.float64)[:2, :2]
@@ -490,7 +494,7 @@ class Tracker:
         P = np.linalg.inv(sum(infos))
         xy = P @ sum(I @ m for I, m in zip(infos, means, strict=True))
         for other in self._tracks:
-            if other.state != LOST and np.linalg.norm(other.filter.estimate().mean[:2] - xy) < cfg.birth_exclusion_m:
+            if other.state != LOST and np.linalg.norm(self._estimate(other).mean[:2] - xy) < cfg.birth_exclusion_m:
                 return
         heading = float(np.arctan2(xy[1] - pose[1], xy[0] - pose[0]))
         mean = np.array([xy[0], xy[1], cfg.init_speed_mps, heading])
@@ -543,7 +547,7 @@ class Tracker:
         active = [t for t in self._tracks if t.state != LOST]
         if len(active) < 2:
             return
-        xy = np.array([t.filter.estimate().mean[:2] for t in active])
+        xy = np.array([self._estimate(t).mean[:2] for t in active])
         drop: set[int] = set()
         for i in range(len(active)):
             for j in range(i + 1, len(active)):
@@ -577,7 +581,7 @@ class Tracker:
                 t.state = LOST
                 t.lost_ns = stamp_ns
                 if t.id == self.target_id:
-                    self._last_target_xy = t.filter.estimate().mean[:2].copy()
+                    self._last_target_xy = self._estimate(t).mean[:2].copy()
             if t.state == LOST and t.lost_ns is not None and (stamp_ns - t.lost_ns) * _NS > cfg.forget_after_s:
                 continue
             keep.append(t)
@@ -589,7 +593,7 @@ class Tracker:
         current = next((t for t in self._tracks if t.id == self.target_id and t.state != LOST), None)
         use_ref = cfg.use_colour and self.target_reference is not None
         if current is not None:
-            self._last_target_xy = current.filter.estimate().mean[:2].copy()
+            self._last_target_xy = self._estimate(current).mean[:2].copy()
             if use_ref:
                 # the id follows the colour: another confirmed track that matches clearly better takes it
                 best = min((t for t in confirmed if t is not current and not np.isnan(t.target_d)),
@@ -613,7 +617,7 @@ class Tracker:
             if last is None:
                 chosen = confirmed[0]
             else:
-                dist = [float(np.linalg.norm(t.filter.estimate().mean[:2] - last)) for t in confirmed]
+                dist = [float(np.linalg.norm(self._estimate(t).mean[:2] - last)) for t in confirmed]
                 k = int(np.argmin(dist))
                 if dist[k] > cfg.reacquire_distance_m:
                     return
@@ -641,6 +645,14 @@ class Tracker:
             return False
         return not (cfg.confirm_score > 0 and t.n_scored and t.score_sum / t.n_scored < cfg.confirm_score)
 
+    @staticmethod
+    def _estimate(t: _Managed) -> Estimate:
+        """The track's filter estimate, computed once per predict / update (a particle filter's costs a
+        weighted mean and covariance over its particles, and a step asks for it several times)."""
+        if t.cached is None or t.cached[0] != t.version:
+            t.cached = (t.version, t.filter.estimate())
+        return t.cached[1]
+
     def _gather_evidence(self, t: _Managed, got: list[Detection]) -> None:
         """Update a tentative track's evidence: its travel from birth, moving or seen-through detections, and
         its detections' scores."""
@@ -649,7 +661,7 @@ class Tracker:
                 t.score_sum += float(d.score)
                 t.n_scored += 1
         if t.born_xy is not None:
-            xy = t.filter.estimate().mean[:2]
+            xy = self._estimate(t).mean[:2]
             t.travel_m = max(t.travel_m, float(np.hypot(*(xy - t.born_xy))))
         cfg = self.config
         if any(
@@ -663,7 +675,7 @@ class Tracker:
         return Track(
             id=t.id,
             is_target=t.id == self.target_id,
-            estimate=t.filter.estimate(),
+            estimate=self._estimate(t),
             state=t.state,
             detections=tuple(self._input_index[i] for i in t.used),  # indices into the caller's list
             colour_distance=t.target_d,
