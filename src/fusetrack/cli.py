@@ -260,8 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--sector",
         default=None,
         metavar="MIN,MAX",
-        help="score only truth and tracks at these bearings [deg, laser frame]; Leigh et al. used -80,12 on their "
-        "general-tracking sets (default: every bearing)",
+        help="score only truth and tracks at these bearings [deg, laser frame]; Leigh et al. used "
+        "--sector=-80,12 on their general-tracking sets (default: every bearing)",
     )
     e.add_argument(
         "--all-scans",

@@ -373,7 +373,7 @@ def format_benchmark_table(result: Mapping[str, Any]) -> str:
     ref = "person-following" if following else "moving-robot"
     note = f"Leigh et al.: ICRA 2015, over their {ref} bags; — = not published."
     if not following:
-        note += " They scored bearings -80..12 deg only, every scan a frame (--sector -80,12 --all-scans)."
+        note += " They scored bearings -80..12 deg only, every scan a frame (--sector=-80,12 --all-scans)."
     return "\n".join([title, line(head), "  ".join("-" * w for w in widths), *map(line, rows), note])
 
 

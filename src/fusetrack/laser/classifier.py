@@ -97,8 +97,8 @@ class DetectorConfig(BaseModel):
     max_range_m: float = Field(10.0, gt=0.0)  # farther returns are not searched (max_detect_distance) [m]
     threshold: float = Field(0.1, ge=0.0, le=1.0)  # leg probability of a leg cluster [-] (docs/detector.md)
     #: Probability for an unpaired leg to be a person [-]. 0.2, not higher: a person's second leg is often
-    #: occluded or merged with clutter, and on the annotated moving-robot benchmark 0.5 kept 26 of its 153
-    #: people, 0.2 kept 59; the tracker's confirmation (mean score, motion evidence) removes the rest.
+    #: occluded or merged with clutter, and on the annotated moving-robot benchmark 0.5 keeps a detection near
+    #: 43 of its 153 people, 0.2 near 78; the tracker's confirmation (mean score, motion evidence) does the rest.
     single_threshold: float = Field(0.2, ge=0.0, le=1.0)
     both_width_m: float = Field(0.20, gt=0.0)  # an unpaired leg cluster wider than this is both legs [m]
     pair_gap_min_m: float = Field(0.10, ge=0.0)  # between two legs' centres [m]
