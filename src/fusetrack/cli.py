@@ -63,17 +63,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 def _cmd_track(args: argparse.Namespace) -> int:
     from fusetrack.experiments.track_log import track_log
 
-    summary = track_log(
-        args.path,
-        Path(args.out),
-        scan_topic=args.scan_topic,
-        odom_topic=None if args.odom_topic == "none" else args.odom_topic,
-        filter_name=args.filter,
-        n_particles=args.particles,
-        seed=args.seed,
-        detector=args.detector,
-        map_config=_map_config(args),
-    )
+    summary = track_log(args.path, Path(args.out), **_log_options(args))
     print(json.dumps(summary) if args.json else "\n".join(f"{k}: {v}" for k, v in summary.items()))
     return 0
 
@@ -117,14 +107,8 @@ def _cmd_evaluate_benchmark(args: argparse.Namespace) -> int:
         args.bag,
         sector_deg=sector,
         all_scans=args.all_scans,
-        scan_topic=args.scan_topic,
         target_id=args.target,
-        odom_topic=None if args.odom_topic == "none" else args.odom_topic,
-        detector=args.detector,
-        filter_name=args.filter,
-        n_particles=args.particles,
-        seed=args.seed,
-        map_config=_map_config(args),
+        **_log_options(args),
     )
     if args.json:
         print(json.dumps(result))
@@ -137,6 +121,19 @@ def _cmd_evaluate_benchmark(args: argparse.Namespace) -> int:
             f"{loc.get('recovered', 0)} recovered, {loc.get('guessed', 0)} guessed"
         )
     return 0
+
+
+def _log_options(args: argparse.Namespace) -> dict:
+    """The keyword arguments of ``track_log`` / ``evaluate_benchmark`` from :func:`_add_log_options`'s options."""
+    return {
+        "scan_topic": args.scan_topic,
+        "odom_topic": None if args.odom_topic == "none" else args.odom_topic,
+        "detector": args.detector,
+        "filter_name": args.filter,
+        "n_particles": args.particles,
+        "seed": args.seed,
+        "map_config": _map_config(args),
+    }
 
 
 def _add_log_options(p: argparse.ArgumentParser) -> None:
@@ -275,7 +272,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> str:  # noqa: ANN001
+    """Warnings as one line naming the input and the problem, not Python's two (message + source line)."""
+    return f"fusetrack: warning: {message}\n"
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
+    warnings.formatwarning = _one_line_warning
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -265,7 +265,8 @@ def track_log(
         "log": str(path),
         "scan_topic": scan_topic,
         "odom_topic": odom_topic,
-        "tracking_frame": "odom" if odom_topic else "laser, ego-motion from trusted scan matches",
+        "tracking_frame": "laser, ego-motion from trusted scan matches, else "
+        + ("odometry" if odom_topic else "a guess decaying to rest"),
         "detector": detector,
         "filter": filter_name,
         "n_particles": n_particles,
@@ -293,8 +294,9 @@ def track_log(
         print(
             f"fusetrack: warning: {path}: localisation unreliable: {health['matched'] + health['recovered']} of "
             f"{health['scans']} scans matched, {health['guessed']} guessed ({health['rejected']} implausible "
-            f"matches rejected), longest unlocalised stretch {health['longest_unlocalised_s']:.1f} s; tracks are "
-            f"kept in the {summary['tracking_frame']} frame, map.png and trajectory.csv are approximate",
+            f"matches rejected), longest unlocalised stretch {health['longest_unlocalised_s']:.1f} s "
+            f"({health['longest_unlocalised_scans']} scans); tracks are kept in the tracking frame "
+            f"({summary['tracking_frame']}); map.png and trajectory.csv are approximate",
             file=sys.stderr,
         )
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -345,7 +347,9 @@ def real_tracker_config(detector: str = "learned") -> TrackerConfig:
     (4 detections where the laser saw through 0.5-1.5 s before, or 1 m of travel) unless its mean leg
     probability is 0.85 or more (a clear pair of legs: a person who stands, or walks straight away from the
     robot, whose place is never seen through); it is reported while its last detection is at most 0.4 s old
-    and kept, unreported, for 1 s without one.
+    and kept, unreported, for 1 s without one. The target (the followed person: its id survives a loss) is the
+    first confirmed track within 3 m and 45° ahead of the laser; a new confirmed track within 2 m of where
+    it was lost takes its id back.
     """
     if detector == "paper":
         return TrackerConfig(use_colour=False)
@@ -359,6 +363,7 @@ def real_tracker_config(detector: str = "learned") -> TrackerConfig:
         confident_score=0.85,
         lost_timeout_s=1.0,
         report_silent_s=0.4,
+        target_max_range_m=3.0,
     )
 
 

@@ -152,6 +152,8 @@ class MapConfig(BaseModel):
     #: scan), a map match at every scan would cost more than the rest of the front end.
     recovery_every_scans: int = Field(default=3, ge=1)
     #: A run is reported unreliable (one warning line, ``summary.json``) when fewer than this fraction of scans
-    #: were matched, or the longest unlocalised stretch exceeds ``unreliable_gap_s`` [-, s].
+    #: were matched, or more than ``unreliable_gap_scans`` consecutive scans were guessed [-, scans]: 20 is 2 s
+    #: at 10 Hz; counted in scans, not seconds, so that a log of scans seconds apart (a CARMEN log of the scans
+    #: GMapping kept) is not unreliable for one failed match.
     reliable_fraction: float = Field(default=0.8, ge=0.0, le=1.0)
-    unreliable_gap_s: float = Field(default=2.0, gt=0.0)
+    unreliable_gap_scans: int = Field(default=20, ge=1)

@@ -112,6 +112,8 @@ class LaserLocaliser:
         self.n_recovered = 0  # failed keyframe matches re-localised against the map
         self.guess_reasons: dict[str, int] = {}  # why scans were not trusted (numbers stripped), counted
         self.longest_unlocalised_s = 0.0  # longest stretch between trusted poses [s]
+        self.longest_unlocalised_scans = 0  # most consecutive guessed scans
+        self._guess_run = 0
         self._trusted: tuple[int, Pose2D] | None = None  # (stamp_ns, laser in W) of the last trusted scan
         self._velocity: tuple[float, float, float] | None = None  # last trusted motion [m/s, m/s, rad/s], laser frame
         self._unlocalised_since: int | None = None
@@ -341,6 +343,7 @@ class LaserLocaliser:
         if self._unlocalised_since is not None:
             self.longest_unlocalised_s = max(self.longest_unlocalised_s, (stamp_ns - self._unlocalised_since) * 1e-9)
             self._unlocalised_since = None
+        self._guess_run = 0
 
     def _motion_guess(self, stamp_ns: int, odom_pose: Pose2D | None) -> Pose2D:
         """The laser's motion since the last scan: from odometry when given; else the last trusted velocity,
@@ -365,14 +368,17 @@ class LaserLocaliser:
             if reason:
                 key = _reason_key(reason)
                 self.guess_reasons[key] = self.guess_reasons.get(key, 0) + 1
+            self._guess_run += 1
+            self.longest_unlocalised_scans = max(self.longest_unlocalised_scans, self._guess_run)
             if self._unlocalised_since is None:
                 self._unlocalised_since = self._trusted[0] if self._trusted is not None else int(stamp_ns)
             self.longest_unlocalised_s = max(self.longest_unlocalised_s, (stamp_ns - self._unlocalised_since) * 1e-9)
 
     def health(self) -> dict:
         """Localisation health for ``summary.json``: scans, matched / recovered / guessed / rejected counts,
-        the longest stretch without a trusted pose [s], the most common reasons a match was not trusted, and
-        ``reliable`` (``MapConfig.reliable_fraction`` and ``unreliable_gap_s``)."""
+        the longest stretch between trusted poses [s] and the most consecutive guessed scans, the most common
+        reasons a match was not trusted, and ``reliable`` (``MapConfig.reliable_fraction`` and
+        ``unreliable_gap_scans``)."""
         n = len(self._stamps)
         trusted = self.steps_used["first"] + self.steps_used["match"] + self.steps_used["recovered"]
         fraction = trusted / n if n else 0.0
@@ -385,11 +391,12 @@ class LaserLocaliser:
             "rejected": self.n_rejected,
             "trusted_fraction": round(fraction, 4),
             "longest_unlocalised_s": round(self.longest_unlocalised_s, 3),
+            "longest_unlocalised_scans": self.longest_unlocalised_scans,
             "guess_reasons": dict(reasons),
             "reliable": bool(
                 n > 0
                 and fraction >= self.config.reliable_fraction
-                and self.longest_unlocalised_s <= self.config.unreliable_gap_s
+                and self.longest_unlocalised_scans <= self.config.unreliable_gap_scans
             ),
         }
 

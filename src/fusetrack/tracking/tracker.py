@@ -27,6 +27,7 @@ Each step (a laser scan, with whatever camera detections share its stamp):
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
@@ -131,6 +132,10 @@ class TrackerConfig(BaseModel):
     colour_min_samples: int = Field(5, ge=1)
     fused_confirm: bool = True  # one fused laser+camera detection with a matching colour confirms at once
     reacquire_distance_m: float = Field(2.0, gt=0)  # colour-blind re-acquisition radius [m]
+    # Colour-blind, the first target is the first confirmed track within this range [m] and bearing [deg] of
+    # the laser's forward axis: the person a follower follows stands ahead of it (None: any confirmed track).
+    target_max_range_m: float | None = Field(None, gt=0)
+    target_max_bearing_deg: float = Field(45.0, gt=0, le=180)
     # No track is born this close to an active track [m]: a detection just outside a track's gate (a sharp
     # turn, a merged leg pair) would otherwise start a duplicate that steals the person's detections.
     birth_exclusion_m: float = Field(0.4, ge=0)
@@ -351,7 +356,7 @@ class Tracker:
 
         self._merge_duplicates()
         self._life_cycle(stamp_ns)
-        self._choose_target()
+        self._choose_target(pose_arr)
         return [self._snapshot(t) for t in self._tracks]
 
     @property
@@ -587,7 +592,7 @@ class Tracker:
             keep.append(t)
         self._tracks = keep
 
-    def _choose_target(self) -> None:
+    def _choose_target(self, pose: NDArray[np.float64]) -> None:
         cfg = self.config
         confirmed = [t for t in self._tracks if t.state == CONFIRMED]
         current = next((t for t in self._tracks if t.id == self.target_id and t.state != LOST), None)
@@ -611,7 +616,10 @@ class Tracker:
                 return
             chosen = min(cands, key=lambda t: t.target_d)
         elif self.target_id is None:
-            chosen = confirmed[0]
+            ahead = [t for t in confirmed if self._ahead(t, pose)]
+            if not ahead:
+                return
+            chosen = ahead[0]
         else:
             last = self._last_target_xy
             if last is None:
@@ -628,6 +636,15 @@ class Tracker:
                 self.target_reference = chosen.colour_model.copy()
         else:
             self._give_target_id(chosen)
+
+    def _ahead(self, t: _Managed, pose: NDArray[np.float64]) -> bool:
+        """Whether ``t`` is in the zone where a first target is chosen (``target_max_range_m``), laser at ``pose``."""
+        cfg = self.config
+        if cfg.target_max_range_m is None:
+            return True
+        dx, dy = self._estimate(t).mean[:2] - pose[:2]
+        bearing = math.degrees(abs(math.remainder(math.atan2(dy, dx) - float(pose[2]), math.tau)))
+        return math.hypot(dx, dy) <= cfg.target_max_range_m and bearing <= cfg.target_max_bearing_deg
 
     def _give_target_id(self, t: _Managed) -> None:
         """Move the target id to ``t``; the old holder (if any) takes ``t``'s id."""
