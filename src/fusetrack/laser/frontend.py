@@ -18,9 +18,10 @@ Per scan k (:meth:`LaserFrontEnd.push`):
    against it ignore the person.
 
 So the :class:`FrontEndStep` returned by ``push(scan_k)`` is scan k − 1's: **one scan of lag** (0.1 s at
-10 Hz), inherent to the 3-scan motion test (SPEC §1.1). The first scan of a run (and of each window after a
-gap > ``MotionConfig.max_gap_s``) never gets a step (no S1); its map points are the ones that pass the "left"
-test alone (points of S1 inside S2's free polygon are moving). The last scan of a run gets no step either.
+10 Hz), inherent to the 3-scan motion test (SPEC §1.1). Every scan but the last gets a step; the first scan of
+a run (and of each window after a gap > ``MotionConfig.max_gap_s``, or after an untrusted pose: motion
+detection never runs on one) has no motion mask (``motion_known`` False); its map points are the ones that
+pass the "left" test alone (points of S1 inside S2's free polygon are moving). The last scan gets no step.
 
 **Map lag.** ``LaserLocaliser.update`` inserts a scan into the map at once with the static mask it is given,
 but scan k's mask is only known one scan later. The localiser here (:class:`DeferredMapLocaliser`) holds
