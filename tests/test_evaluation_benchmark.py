@@ -284,26 +284,30 @@ def test_sector_drops_truth_and_tracks_outside_and_all_scans_counts_tracks_on_un
 
 # ------------------------------------------------------------------ fusetrack evaluate benchmark on the real bag
 def test_evaluate_benchmark_command_on_the_moving_robot_bag(shared_data: Path, capsys: pytest.CaptureFixture) -> None:
-    """Issue 6's target on Leigh et al.'s sector (their clear_mot.py: -80..12 deg): MOTA above their 10.2 %,
-    MOTP at most their 0.15 m, at most their 2 ID switches. Measured: 12.0 %, 0.140 m, 0 (annotated scans);
-    with every scan a frame, as their script counts: 4.5 %."""
+    """By default Leigh et al.'s own protocol (their clear_mot.py: bearings -80..12 deg, every scan a frame).
+    Measured: MOTA 4.5 %, MOTP 0.140 m, 0 ID switches (Leigh et al.: 10.2 %, 0.15 m, 2); on the annotated scans
+    only: MOTA 12.0 %. Issue 6's MOTA target holds on the annotated scans, not on every scan."""
     import json
 
     from fusetrack.cli import main
 
     bag = shared_data / "leg_tracker_benchmarks" / "general_tracking_moving_1.bag.zip"
-    assert main(["evaluate", "benchmark", str(bag), "--sector=-80,12", "--json"]) == 0
+    assert main(["evaluate", "benchmark", str(bag), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["published"] == LEIGH_2015["moving"]
-    assert result["frames"] == 109 and result["objects"] == 133  # the annotated scans and people in the sector
-    assert result["MOTA"] > LEIGH_2015["moving"]["MOTA"]
+    assert result["sector_deg"] == [-80.0, 12.0] and result["all_scans"]
+    assert result["frames"] == 873 and result["objects"] == 133  # every scan; the people annotated in the sector
+    assert result["MOTA"] > 0.0  # the main before issue 6: 0 of 153 matched, MOTA -105 %
     assert result["MOTP_m"] <= LEIGH_2015["moving"]["MOTP_m"]
     assert result["id_switches"] <= LEIGH_2015["moving"]["id_switches"]
     assert result["localisation"]["reliable"] and result["x_real_time"] > 0
-    # the followed-person mode: another person's tracks are no false positives
+    assert main(["evaluate", "benchmark", str(bag), "--frames", "annotated", "--json"]) == 0
+    annotated = json.loads(capsys.readouterr().out)
+    assert annotated["frames"] == 109 and annotated["MOTA"] > LEIGH_2015["moving"]["MOTA"]
+    # the followed-person mode: every bearing, another person's tracks are no false positives
     assert main(["evaluate", "benchmark", str(bag), "--target", "1005", "--json"]) == 0
     target = json.loads(capsys.readouterr().out)
-    assert target["mode"] == "target" and "false_positives" not in target
+    assert target["mode"] == "target" and "false_positives" not in target and target["sector_deg"] is None
     assert target["objects"] == target["matches"] + target["misses"]
     assert main(["evaluate", "benchmark", str(bag), "--sector", "12"]) == 1
     assert "--sector" in capsys.readouterr().err

@@ -92,21 +92,25 @@ def _map_config(args: argparse.Namespace) -> object:
 
 def _cmd_evaluate_benchmark(args: argparse.Namespace) -> int:
     from fusetrack.errors import InputError
-    from fusetrack.evaluation.benchmark import evaluate_benchmark, format_benchmark_table
+    from fusetrack.evaluation.benchmark import LEIGH_SECTOR_DEG, evaluate_benchmark, format_benchmark_table
 
-    sector = None
-    if args.sector is not None:
+    sector: tuple[float, float] | None = None
+    choice = args.sector.strip().lower()
+    if choice == "leigh":
+        sector = None if args.target is not None else LEIGH_SECTOR_DEG
+    elif choice != "all":
         try:
-            lo, hi = (float(v) for v in args.sector.split(","))
+            lo, hi = (float(v) for v in choice.split(","))
         except ValueError:
-            raise InputError(f"--sector {args.sector!r}: expected MIN,MAX in degrees, e.g. -80,12") from None
+            problem = "expected MIN,MAX in degrees (e.g. -80,12), leigh or all"
+            raise InputError(f"--sector {args.sector!r}: {problem}") from None
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise InputError(f"--sector {args.sector!r}: MIN must be below MAX (degrees)")
         sector = (lo, hi)
     result = evaluate_benchmark(
         args.bag,
         sector_deg=sector,
-        all_scans=args.all_scans,
+        all_scans=args.frames == "all",
         target_id=args.target,
         **_log_options(args),
     )
@@ -255,16 +259,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument(
         "--sector",
-        default=None,
-        metavar="MIN,MAX",
-        help="score only truth and tracks at these bearings [deg, laser frame]; Leigh et al. used "
-        "--sector=-80,12 on their general-tracking sets (default: every bearing)",
+        default="leigh",
+        metavar="MIN,MAX|leigh|all",
+        help="score only truth and tracks at these bearings [deg, laser frame]; 'leigh': -80,12, the sector Leigh "
+        "et al. annotated and scored on their general-tracking sets (the default without --target); 'all': every "
+        "bearing (the default with --target); write a negative MIN as --sector=-80,12",
     )
     e.add_argument(
-        "--all-scans",
-        action="store_true",
-        help="every scan is a frame: tracks on scans without truth are false positives, as Leigh et al.'s "
-        "clear_mot.py (default: the annotated scans)",
+        "--frames",
+        choices=("all", "annotated"),
+        default="all",
+        help="all: every scan is a frame, tracks on scans without truth are false positives, as Leigh et al.'s "
+        "clear_mot.py (default); annotated: only the annotated scans",
     )
     _add_log_options(e)
     e.add_argument("--json", action="store_true", help="print one JSON object")

@@ -29,6 +29,9 @@ from fusetrack.messages import LaserScan, PersonTruth
 
 DEFAULT_TRUTH_TOPIC = "/ground_truth_people_tracks"
 MATCH_THRESHOLD_M = 0.75  # CLEAR MOT match gate [m], Leigh et al. 2015 §V
+#: The bearings [deg] Leigh et al.'s clear_mot.py scores on their general-tracking sets (constrain_to_specific_angle
+#: in leg_tracker_benchmarks' clear_mot launch files): the sector they annotated.
+LEIGH_SECTOR_DEG = (-80.0, 12.0)
 
 # Published figures: A. Leigh, J. Pineau, N. Olmedo, H. Zhang, "Person Tracking and Following with
 # 2D Laser Scanners", ICRA 2015, Table of CLEAR MOT results (0.75 m threshold). "moving": their
@@ -373,7 +376,7 @@ def format_benchmark_table(result: Mapping[str, Any]) -> str:
     ref = "person-following" if following else "moving-robot"
     note = f"Leigh et al.: ICRA 2015, over their {ref} bags; — = not published."
     if not following:
-        note += " They scored bearings -80..12 deg only, every scan a frame (--sector=-80,12 --all-scans)."
+        note += " They scored bearings -80..12 deg, every scan a frame (the defaults: --sector leigh --frames all)."
     return "\n".join([title, line(head), "  ".join("-" * w for w in widths), *map(line, rows), note])
 
 
@@ -471,6 +474,7 @@ __all__ = [
     "MATCH_THRESHOLD_M",
     "AnnotatedScan",
     "BenchmarkTruth",
+    "LEIGH_SECTOR_DEG",
     "InputError",
     "evaluate_benchmark",
     "format_benchmark_table",
