@@ -100,3 +100,70 @@ def test_object_points_follow_opencv_order() -> None:
     np.testing.assert_allclose(p[1], [0.025, 0, 0], atol=1e-7)  # along the 9 corners of a row first
     np.testing.assert_allclose(p[9], [0, 0.025, 0], atol=1e-7)
     np.testing.assert_allclose(p[-1], [0.2, 0.125, 0], atol=1e-7)
+
+
+# ------------------------------------------------------------------ fusetrack calibrate camera
+def test_calibrate_camera_command_reproduces_opencv(
+    board_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 9's target: RMS within 0.005 px of OpenCV's published 0.1963 and fx, fy, cx, cy within 1 px of its K
+    (measured: 0.1962; 532.79, 532.91, 342.48, 233.91)."""
+    import json
+
+    from fusetrack.cli import main
+
+    out = tmp_path / "camera.yaml"
+    assert main(["calibrate", "camera", str(board_dir), "--pattern", "9x6", "--square", "1", "--out", str(out),
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert abs(summary["rms_px"] - OPENCV_RMS) < 0.005
+    info = read_camera_info(out)
+    for (i, j) in ((0, 0), (1, 1), (0, 2), (1, 2)):
+        assert abs(info.K[i, j] - OPENCV_K[i, j]) < 1.0
+    assert len(summary["used"]) == 13 and summary["skipped"] == []
+
+
+def test_calibrate_camera_agrees_with_plain_opencv_on_other_views(
+    board_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Six of the photos, a real board of 25 mm squares said: the command against cv2.calibrateCamera run here with
+    OpenCV's own recipe (findChessboardCorners, cornerSubPix (5, 5), flags 0)."""
+    import json
+
+    import cv2
+
+    from fusetrack.cli import main
+
+    files = sorted(board_dir.glob("left0[2-7].jpg"))
+    assert main(["calibrate", "camera", *map(str, files), "--square", "0.025", "--out", str(tmp_path / "c.yaml"),
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    grid = np.zeros((54, 3), np.float32)
+    grid[:, :2] = np.mgrid[0:9, 0:6].T.reshape(-1, 2) * 0.025
+    obj, img = [], []
+    for f in files:
+        gray = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        found, corners = cv2.findChessboardCorners(gray, (9, 6))
+        assert found
+        crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.1)
+        img.append(cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), crit))
+        obj.append(grid)
+    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, gray.shape[::-1], None, None, flags=0)
+    assert summary["rms_px"] == pytest.approx(rms, abs=1e-6)
+    np.testing.assert_allclose(np.array(summary["K"]), K, atol=1e-4)
+    np.testing.assert_allclose(np.array(summary["D"]), dist.ravel(), atol=1e-6)
+
+
+def test_calibrate_camera_bad_input_is_one_line(
+    board_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from fusetrack.cli import main
+
+    two = sorted(board_dir.glob("left0[12].jpg"))
+    assert main(["calibrate", "camera", *map(str, two), "--square", "0.025", "--out", str(tmp_path / "c.yaml")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "3" in err
+    assert main(["calibrate", "camera", str(board_dir), "--pattern", "nine", "--square", "0.025",
+                 "--out", str(tmp_path / "c.yaml")]) == 1
+    assert "--pattern" in capsys.readouterr().err
+    assert not (tmp_path / "c.yaml").exists()

@@ -29,6 +29,8 @@ examples:
       CLEAR MOT on an annotated leg_tracker benchmark bag, beside Leigh et al.'s published figures
   fusetrack train-detector --data ../shared/data/leg_tracker --seed 0
       retrain the shipped leg classifier and print its cross-bag validation
+  fusetrack calibrate camera photos/ --pattern 9x6 --square 0.025 --out camera.yaml
+      camera intrinsics from chessboard photos, as a ROS camera_info YAML
 """
 
 
@@ -167,6 +169,47 @@ def _add_log_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _cmd_calibrate_camera(args: argparse.Namespace) -> int:
+    from fusetrack.calibration.intrinsics import calibrate_intrinsics
+    from fusetrack.errors import InputError
+
+    try:
+        cols, rows = (int(v) for v in args.pattern.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--pattern {args.pattern!r}: expected COLSxROWS inner corners, e.g. 9x6") from None
+    folder = len(args.images) == 1 and Path(args.images[0]).is_dir()
+    images = args.images[0] if folder else args.images
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the skipped images are listed below, one line each
+        result = calibrate_intrinsics(images, (cols, rows), args.square)
+    result.write_camera_info(args.out, camera_name=args.camera_name)
+    summary = {
+        "rms_px": result.rms,
+        "K": result.K.tolist(),
+        "D": result.dist.tolist(),
+        "image_size": list(result.image_size),
+        "used": result.used,
+        "per_view_rms_px": result.per_view_errors.tolist(),
+        "skipped": [{"image": s.name, "reason": s.reason} for s in result.skipped],
+        "out": str(args.out),
+    }
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    k = result.K
+    print(f"{len(result.used)} views used, RMS reprojection error {result.rms:.4f} px")
+    print(f"fx {k[0, 0]:.3f}  fy {k[1, 1]:.3f}  cx {k[0, 2]:.3f}  cy {k[1, 2]:.3f} [px]; "
+          f"D (k1 k2 p1 p2 k3) {' '.join(f'{d:.6g}' for d in result.dist)}")
+    for name, err in zip(result.used, result.per_view_errors, strict=True):
+        print(f"  {name}: {err:.4f} px")
+    for skipped in result.skipped:
+        print(f"  skipped {skipped.name}: {skipped.reason}")
+    print(f"wrote {args.out} (ROS camera_info YAML)")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from fusetrack.experiments.demo import run_demo
 
@@ -219,6 +262,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_log_options(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_track)
+
+    p = sub.add_parser("calibrate", help="calibrate a sensor")
+    csub = p.add_subparsers(dest="what", required=True, metavar="WHAT")
+    c = csub.add_parser(
+        "camera",
+        help="camera intrinsics from chessboard photos (OpenCV), written as a ROS camera_info YAML",
+        epilog="example: fusetrack calibrate camera ../shared/data/chessboard_opencv_left --pattern 9x6 "
+        "--square 0.025 --out camera.yaml",
+    )
+    c.add_argument("images", nargs="+", help="a folder of images, or image files")
+    c.add_argument("--pattern", default="9x6", help="inner corners per row x rows (default: 9x6)")
+    c.add_argument("--square", type=float, required=True, help="side of one square [m]")
+    c.add_argument("--out", required=True, help="camera_info YAML to write")
+    c.add_argument("--camera-name", default="camera", help="camera_name in the YAML (default: camera)")
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.set_defaults(func=_cmd_calibrate_camera)
 
     from fusetrack.laser.classifier import add_train_detector_parser
 
