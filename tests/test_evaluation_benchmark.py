@@ -285,7 +285,7 @@ def test_sector_drops_truth_and_tracks_outside_and_all_scans_counts_tracks_on_un
 # ------------------------------------------------------------------ fusetrack evaluate benchmark on the real bag
 def test_evaluate_benchmark_command_on_the_moving_robot_bag(shared_data: Path, capsys: pytest.CaptureFixture) -> None:
     """By default Leigh et al.'s own protocol (their clear_mot.py: bearings -80..12 deg, every scan a frame).
-    Measured: MOTA 4.5 %, MOTP 0.140 m, 0 ID switches (Leigh et al.: 10.2 %, 0.15 m, 2); on the annotated scans
+    Measured: MOTA 4.5 %, MOTP 0.143 m, 0 ID switches (Leigh et al.: 10.2 %, 0.15 m, 2); on the annotated scans
     only: MOTA 12.0 %. Issue 6's MOTA target holds on the annotated scans, not on every scan."""
     import json
 

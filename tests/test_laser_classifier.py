@@ -172,7 +172,12 @@ def test_pairing_rule_on_ray_cast_legs() -> None:
     cog = person.points.mean(axis=0)
     assert person.z == pytest.approx([math.hypot(*cog), math.atan2(cog[1], cog[0])])
     assert abs(person.z[1]) < 0.01 and 1.9 < person.z[0] < 2.0  # the near sides of the legs
-    np.testing.assert_allclose(person.covariance, np.diag([cfg.legs.sigma_range_m**2, cfg.legs.sigma_bearing_rad**2]))
+    # the person's position noise: sigma_person_m in range and across, the bearing's at the detection's range
+    s, r = cfg.sigma_person_m, person.z[0]
+    np.testing.assert_allclose(person.covariance, np.diag([s**2, math.atan2(s, r) ** 2]))
+    points_only = detect_people(two, leg, config=cfg.model_copy(update={"sigma_person_m": None}))[0]
+    point_noise = np.diag([cfg.legs.sigma_range_m**2, cfg.legs.sigma_bearing_rad**2])
+    np.testing.assert_allclose(points_only.covariance, point_noise)
 
     far_apart = _scan(_ray_cast([(2.0, 0.5, 0.06), (2.0, -0.5, 0.06)]))  # 1 m apart: two lone legs
     assert [d.kind for d in detect_people(far_apart, leg, config=cfg)] == ["learned-single"] * 2

@@ -166,3 +166,55 @@ def test_narrow_scanner_without_odometry_follows_the_person(tmp_path: Path) -> N
     assert max(ids.values()) > 0.8 * scans  # ... by one track
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["localisation"]["reliable"]
     _no_nan(tmp_path / "out")
+
+
+def test_narrow_follower_keeps_the_followed_person_beside_a_second_one(tmp_path: Path) -> None:
+    """two-rooms-crossing seed 5 (the demo's case where the laser alone pairs the wrong legs and follows B):
+    person B walks beside the target A. With the 245-beam, 85° scanner and no odometry, A is matched (range
+    and bearing within 0.75 m, frame-free) in every scan where A is in the field but the first four (the
+    confirmation), by one track id. Measured: 4 misses of 599 scans, no id change (with the laser's 1.3 cm
+    point noise as the detections' noise instead of the person's 5 cm: 4 id changes)."""
+    laser = LaserConfig(fov_deg=85.0, resolution_deg=85.0 / 244, range_max_m=5.6, noise_std_m=0.01)
+    config = SimConfig(laser=laser)
+    duration = 60.0
+    reader = SimulationReader("two-rooms-crossing", 5, duration, config, with_camera=False)
+    bag = _write(tmp_path / "bag", [m.data for m in reader.messages(["/scan"])])
+    track_log(bag, tmp_path / "out")
+    truth = simulate_truth("two-rooms-crossing", 5, duration, 0.1, config)
+    person = truth.people[truth.target_id]
+    k = {int(s): i for i, s in enumerate(truth.stamps_ns)}
+    with (tmp_path / "out" / "tracks.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    with (tmp_path / "out" / "trajectory.csv").open() as f:
+        poses = {int(r["stamp_ns"]): np.array([float(r["x_m"]), float(r["y_m"]), float(r["theta_rad"])])
+                 for r in csv.DictReader(f)}
+    by_scan: dict[int, list] = {}
+    for r in rows:
+        by_scan.setdefault(int(r["stamp_ns"]), []).append(r)
+    frames = misses = 0
+    ids = []
+    for stamp, pose in poses.items():
+        if stamp not in k:
+            continue
+        i = k[stamp]
+        rel = person[i, :2] - truth.laser_pose[i, :2]
+        true_r = float(np.hypot(*rel))
+        true_b = math.remainder(math.atan2(rel[1], rel[0]) - truth.laser_pose[i, 2], math.tau)
+        if not (abs(true_b) < math.radians(42.5) and true_r < 5.6):
+            continue
+        frames += 1
+        best = None
+        for r in by_scan.get(stamp, []):
+            d = np.array([float(r["x_m"]), float(r["y_m"])]) - pose[:2]
+            rng = float(np.hypot(*d))
+            b = math.remainder(math.atan2(d[1], d[0]) - pose[2], math.tau)
+            err = abs(rng - true_r) + abs(math.remainder(b - true_b, math.tau)) * true_r
+            if err < 0.75 and (best is None or err < best[0]):
+                best = (err, r["track_id"])
+        if best is None:
+            misses += 1
+        else:
+            ids.append(best[1])
+    assert frames > 550
+    assert misses <= 6
+    assert sum(a != b for a, b in zip(ids[:-1], ids[1:], strict=True)) <= 1

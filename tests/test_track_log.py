@@ -74,11 +74,10 @@ def test_absent_scan_topic_is_one_line(tmp_path: Path, capsys: pytest.CaptureFix
 def test_a_bag_without_people_gives_few_false_track_seconds(tmp_path: Path, shared_data: Path) -> None:
     """negative_2.bag has no people (../shared/data/README.md): every reported track is a false one. Issue 6's
     target: at most 5 false track-seconds per minute (main before it: 38 on /left_scan). Measured with the
-    shipped detector: 2.1 (/left_scan), 6.0 (/rear_scan), 3.9 (/right_scan); 4.0 over the three."""
+    shipped detector: 4.2 (/left_scan), 1.4 (/rear_scan), 3.9 (/right_scan); 3.2 over the three."""
     per_minute = []
     for topic in ("/left_scan", "/rear_scan", "/right_scan"):
         summary = track_log(shared_data / "leg_tracker" / "negative_2.bag", tmp_path / topic[1:], scan_topic=topic)
         assert summary["scans"] > 400
         per_minute.append(summary["track_seconds_per_minute"])
-    assert float(np.mean(per_minute)) <= 5.0
-    assert max(per_minute) <= 7.0
+    assert max(per_minute) <= 5.0

@@ -105,6 +105,14 @@ class DetectorConfig(BaseModel):
     pair_gap_max_m: float = Field(0.60, gt=0.0)  # [m]
     #: Covariance (sigma_range_m, sigma_bearing_rad) and arc correction of the detections.
     legs: LegConfig = Field(default_factory=LegConfig)
+    #: The person's position from their leg clusters, 1σ [m] in range and across (the bearing σ is its angle at
+    #: the detection's range); None: the laser's own COG noise of ``legs`` (1.3 cm, 0.27°). A pair's COG swings
+    #: with the stride and a lone leg stands 10-20 cm beside the person's centre: with the point noise the
+    #: filter chases the legs and its gate drops the person at a turn. Measured, a 245-beam follower without
+    #: odometry (simulated two-rooms and crossing, seed 5, 60 s): 2 and 4 ID switches of the followed person
+    #: with the point noise, 0 and 0 with 5 cm; 10 cm loosened the gate enough to double negative_2's false
+    #: track-seconds on /left_scan.
+    sigma_person_m: float | None = Field(0.05, gt=0.0)
 
 
 # --------------------------------------------------------------------------------------------- clusters
@@ -516,6 +524,9 @@ def detect_people(
     def person(ids: Sequence[int], kind: str) -> LegDetection:
         idx = np.concatenate([np.arange(cl.starts[i], cl.ends[i]) for i in ids])
         det = _detection(cl.points[idx], cl.beams[idx], kind, cfg.legs)  # type: ignore[arg-type]
+        if cfg.sigma_person_m is not None:  # where the person is, not where the legs' points are
+            r = float(det.z[0])
+            det = replace(det, covariance=np.diag([cfg.sigma_person_m**2, math.atan2(cfg.sigma_person_m, r) ** 2]))
         return replace(det, score=float(np.mean(prob[list(ids)])))
 
     out: list[LegDetection] = []
