@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,7 @@ def test_one_person_one_track_at_the_true_speed_and_distance(tracked: Path) -> N
     assert tuple(rows[0]) == TRACK_COLUMNS
     summary = json.loads((tracked / "summary.json").read_text())
     assert summary["tracks"] == 1 and summary["track_steps"] > 0.9 * summary["scans"]
+    assert {r["target"] for r in rows} == {"1"}  # the one person is the followed one
     # Frame-free checks against the truth: the walking speed, and the person's distance from the laser.
     truth = simulate_truth("two-rooms", SEED, DURATION_S)
     person = truth.people[truth.target_id]
@@ -69,6 +71,11 @@ def test_absent_scan_topic_is_one_line(tmp_path: Path, capsys: pytest.CaptureFix
     assert len(err.splitlines()) == 1 and "3 LaserScan topics" in err and "--scan-topic" in err
     with pytest.raises(InputError):
         track_log(tmp_path / "missing.bag", tmp_path / "o")
+    # an output folder that cannot be made is reported before the log is read
+    (tmp_path / "a_file").write_text("")
+    assert main(["track", str(bag), "--out", str(tmp_path / "a_file" / "out"), "--scan-topic", "/left_scan"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "a_file" in err
 
 
 def test_a_bag_without_people_gives_few_false_track_seconds(tmp_path: Path, shared_data: Path) -> None:
@@ -81,3 +88,31 @@ def test_a_bag_without_people_gives_few_false_track_seconds(tmp_path: Path, shar
         assert summary["scans"] > 400
         per_minute.append(summary["track_seconds_per_minute"])
     assert max(per_minute) <= 5.0
+
+
+def test_tum_trajectory_and_occupancy_grid_match_the_csv_outputs(tracked: Path) -> None:
+    """trajectory.tum (TUM: t x y z qx qy qz qw, what evo reads) holds trajectory.csv's poses, the yaw as a
+    rotation about z (closed form: yaw = 2 atan2(qz, qw)); map.yaml / map.pgm (map_server) put every map.csv point
+    on an occupied pixel, read through the YAML's own origin and resolution."""
+    import cv2
+    import yaml
+
+    csv_rows = _rows(tracked / "trajectory.csv")
+    tum = [line.split() for line in (tracked / "trajectory.tum").read_text().splitlines() if not line.startswith("#")]
+    assert len(tum) == len(csv_rows)
+    for row, line in zip(csv_rows, tum, strict=True):
+        x, y, z, qx, qy, qz, qw = map(float, line[1:])
+        assert Decimal(line[0]) * 10**9 == int(row["stamp_ns"])  # t in seconds, to the nanosecond
+        assert (x, y, z, qx, qy) == pytest.approx((float(row["x_m"]), float(row["y_m"]), 0.0, 0.0, 0.0), abs=1e-5)
+        yaw = 2.0 * np.arctan2(qz, qw)
+        assert np.cos(yaw - float(row["theta_rad"])) == pytest.approx(1.0, abs=1e-9)
+    meta = yaml.safe_load((tracked / "map.yaml").read_text())
+    assert {"image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh"} <= meta.keys()
+    image = cv2.imread(str(tracked / meta["image"]), cv2.IMREAD_UNCHANGED)
+    assert image.dtype == np.uint8 and image.ndim == 2
+    pts = np.array([[float(r["x_m"]), float(r["y_m"])] for r in _rows(tracked / "map.csv")])
+    col = np.floor((pts[:, 0] - meta["origin"][0]) / meta["resolution"]).astype(int)
+    row = image.shape[0] - 1 - np.floor((pts[:, 1] - meta["origin"][1]) / meta["resolution"]).astype(int)
+    occupied = (255 - image[row, col]) / 255.0 > meta["occupied_thresh"]  # map_server, negate 0
+    assert occupied.all()
+    assert (image == 0).sum() <= len(pts)  # nothing occupied but map points

@@ -130,6 +130,7 @@ def write_track_csv(path: Path, track: TargetTrack, truth: TruthRun) -> None:
                     *est,
                     f"{track.n_eff[k]:.1f}" if has and np.isfinite(track.n_eff[k]) else "",
                     track.used[k],
+                    1 if has else 0,  # target: every row is the target's track
                     f"{truth_xy[k, 0]:.5f}",
                     f"{truth_xy[k, 1]:.5f}",
                     f"{err[k]:.5f}" if has else "",

@@ -5,9 +5,12 @@ goes through the laser front end (PMICP localisation, 3-scan motion detection, l
 :mod:`fusetrack.laser.frontend`) and the multi-person :class:`~fusetrack.tracking.tracker.Tracker`. Written into
 ``out_dir``:
 
-* ``tracks.csv``: one row per confirmed track per scan — ``stamp_ns, t_s, track_id, x_m, y_m, v_mps, phi_rad,
-  cov_xx, cov_xy, cov_yy, n_eff, used`` in the world frame W (the first laser pose, SPEC §3);
-* ``trajectory.csv`` (the laser's poses in W), ``map.csv`` (the static map, 5 cm cells);
+* ``tracks.csv``: one row per reported track per scan — ``stamp_ns, t_s, track_id, x_m, y_m, v_mps, phi_rad,
+  cov_xx, cov_xy, cov_yy, n_eff, used, target`` in the world frame W (the first usable laser pose, SPEC §3);
+  ``target`` is 1 on the followed person's rows;
+* ``trajectory.csv`` (the laser's poses in W) and ``trajectory.tum`` (the same in TUM format, for ``evo``),
+  ``map.csv`` (the static map, 5 cm cells) and ``map.pgm`` + ``map.yaml`` (the same as a ROS map_server
+  occupancy grid);
 * ``map.png``: the map ("+", as the paper's Fig. 8), the laser's path and the people's tracks;
 * ``summary.json``: scans, tracks, detections per scan, timing, and the speed-up over real time.
 
@@ -51,6 +54,7 @@ TRACK_COLUMNS = (
     "cov_yy",
     "n_eff",
     "used",
+    "target",
 )
 
 
@@ -215,6 +219,7 @@ def track_log(
     from fusetrack.io import open_reader
 
     out = Path(out_dir)
+    _check_output_folder(out)  # before the log is read: a long run must not fail at its end
     t_wall = time.perf_counter()
     config = tracker_config or real_tracker_config(detector)
     tracker = Tracker(config, filter_name, n_particles, np.random.default_rng(seed))
@@ -254,7 +259,9 @@ def track_log(
         writer.writerows(rows)
     localiser = front_end.localiser
     localiser.save_trajectory_csv(out / "trajectory.csv")
+    localiser.save_trajectory_tum(out / "trajectory.tum")
     localiser.save_map_csv(out / "map.csv")
+    localiser.save_occupancy_grid(out / "map.pgm", out / "map.yaml")
     _plot(out / "map.png", localiser, tracks_xy, Path(path).name)
     log_s = (last_ns - first_ns) * 1e-9
     elapsed = time.perf_counter() - t_wall
@@ -303,6 +310,17 @@ def track_log(
     return summary
 
 
+def _check_output_folder(out: Path) -> None:
+    """Make ``out`` and check that files can be written in it; an :class:`InputError` naming it if not."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".fusetrack_write_test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise InputError(f"{out}: cannot write the outputs there ({exc.strerror or type(exc).__name__})") from None
+
+
 def track_rows(tracked: TrackedScan, first_ns: int, tracks_xy: dict[int, list[tuple[float, float]]]) -> list[list]:
     """The ``tracks.csv`` rows (TRACK_COLUMNS) of one scan's confirmed tracks, in W; appends their positions to
     ``tracks_xy`` (track id → [(x, y)] in W)."""
@@ -331,6 +349,7 @@ def track_rows(tracked: TrackedScan, first_ns: int, tracks_xy: dict[int, list[tu
                 f"{cw[1, 1]:.3e}",
                 "" if not np.isfinite(tr.estimate.n_eff) else f"{tr.estimate.n_eff:.1f}",
                 "+".join(tr.estimate.used),
+                int(tr.is_target),
             ]
         )
         tracks_xy.setdefault(tr.id, []).append((float(x), float(y)))
@@ -381,9 +400,10 @@ def _plot(path: Path, localiser, tracks_xy: dict[int, list[tuple[float, float]]]
         tr = localiser.trajectory()
         if len(tr):
             ax.plot(tr[:, 0], tr[:, 1], "-", color="tab:blue", lw=1.2, label="laser")
-        for tid, xy in sorted(tracks_xy.items(), key=lambda kv: -len(kv[1]))[:12]:
+        for i, (tid, xy) in enumerate(sorted(tracks_xy.items(), key=lambda kv: -len(kv[1]))[:12]):
             p = np.asarray(xy)
-            ax.plot(p[:, 0], p[:, 1], "-", lw=1.2, label=f"track {tid} ({len(p)} scans)")
+            # colours from C1 on: C0 is the laser's
+            ax.plot(p[:, 0], p[:, 1], "-", lw=1.2, color=f"C{i % 9 + 1}", label=f"track {tid} ({len(p)} scans)")
         ax.set_aspect("equal")
         ax.set_xlabel("x [m] (W: first laser pose)")
         ax.set_ylabel("y [m]")

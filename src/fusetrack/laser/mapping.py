@@ -465,6 +465,55 @@ class LaserLocaliser:
                 f.write(f"{s},{x:.5f},{y:.5f},{t:.6f},{u}\n")
         return path
 
+    def save_trajectory_tum(self, path: str | Path) -> Path:
+        """Write the laser trajectory in TUM format (``t x y z qx qy qz qw``, t in seconds, one line per scan,
+        W frame, z = 0, the yaw as a quaternion about z), which ``evo`` reads; returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("w") as f:
+            f.write("# t x y z qx qy qz qw (laser in W; fusetrack)\n")
+            for s, (x, y, t) in zip(self._stamps, self._poses, strict=True):
+                f.write(f"{s // 1_000_000_000}.{s % 1_000_000_000:09d} {x:.6f} {y:.6f} 0 0 0 "
+                        f"{math.sin(t / 2.0):.9f} {math.cos(t / 2.0):.9f}\n")
+        return path
+
+    def save_occupancy_grid(
+        self, pgm_path: str | Path, yaml_path: str | Path, resolution_m: float | None = None, margin_m: float = 1.0
+    ) -> tuple[Path, Path]:
+        """Write the static map as a ROS map_server occupancy grid: ``map.pgm`` (P5, 0 = occupied: a cell holding a
+        static map point, 205 = unknown) and ``map.yaml`` (image, resolution [m], origin [x, y, yaw] of the lower-left
+        pixel in W, negate 0, occupied_thresh 0.65, free_thresh 0.196). The grid only marks where static points were
+        seen (free space is not ray-traced into it); ``resolution_m`` defaults to the map's voxel size."""
+        import cv2
+        import yaml
+
+        pgm_path, yaml_path = Path(pgm_path), Path(yaml_path)
+        res = float(resolution_m or self.config.voxel_m)
+        pts = self.map_points()
+        if len(pts):
+            lo = np.floor((pts.min(axis=0) - margin_m) / res) * res
+            hi = pts.max(axis=0) + margin_m
+        else:
+            lo, hi = np.array([-margin_m, -margin_m]), np.array([margin_m, margin_m])
+        w, h = (np.ceil((hi - lo) / res).astype(int) + 1).tolist()
+        image = np.full((h, w), 205, np.uint8)
+        if len(pts):
+            ij = np.floor((pts - lo) / res).astype(int)
+            image[h - 1 - ij[:, 1], ij[:, 0]] = 0  # image rows run down, y runs up
+        pgm_path.parent.mkdir(parents=True, exist_ok=True)
+        if not cv2.imwrite(str(pgm_path), image):
+            raise InputError(f"{pgm_path}: cannot write the map image")
+        meta = {
+            "image": pgm_path.name,
+            "resolution": res,
+            "origin": [float(lo[0]), float(lo[1]), 0.0],
+            "negate": 0,
+            "occupied_thresh": 0.65,
+            "free_thresh": 0.196,
+        }
+        yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+        return pgm_path, yaml_path
+
     def save_npz(self, path: str | Path) -> Path:
         """Write ``map_points`` (M, 2), ``map_counts`` (M,), ``trajectory`` (K, 3), ``stamps_ns`` (K,) and the
         ``voxel_m`` to a numpy ``.npz``; returns the path."""
