@@ -218,3 +218,35 @@ def test_narrow_follower_keeps_the_followed_person_beside_a_second_one(tmp_path:
     assert frames > 550
     assert misses <= 6
     assert sum(a != b for a, b in zip(ids[:-1], ids[1:], strict=True)) <= 1
+
+
+def test_sigterm_stops_cleanly_and_keeps_what_was_done(tmp_path: Path) -> None:
+    """A 300 s log stopped by SIGTERM mid-run: exit 130, and valid outputs for the scans done, marked
+    interrupted (before, SIGTERM lost everything: the results were written only at the end)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    reader = SimulationReader("two-rooms", 0, 300.0, with_camera=False)
+    bag = _write(tmp_path / "bag", [m.data for m in reader.messages(["/scan"])])
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fusetrack.cli", "track", str(bag), "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not out.is_dir() and time.monotonic() < deadline:  # the folder is made before the log is read
+        time.sleep(0.1)
+    time.sleep(4.0)  # well into the 3000 scans (about 12 s of tracking here)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] and 0 < summary["scans"] < 2999
+    assert "interrupted (SIGTERM)" in err
+    with (out / "tracks.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert rows and all(int(r["stamp_ns"]) > 0 for r in rows)
+    _no_nan(out)
+    assert (out / "config.yaml").stat().st_size > 0

@@ -12,7 +12,11 @@ goes through the laser front end (PMICP localisation, 3-scan motion detection, l
   ``map.csv`` (the static map, 5 cm cells) and ``map.pgm`` + ``map.yaml`` (the same as a ROS map_server
   occupancy grid);
 * ``map.png``: the map ("+", as the paper's Fig. 8), the laser's path and the people's tracks;
-* ``summary.json``: scans, tracks, detections per scan, timing, and the speed-up over real time.
+* ``summary.json``: scans, tracks, detections per scan, timing, the speed-up over real time, ``interrupted``;
+* ``config.yaml``: every setting used (the options, the localiser's, the detector's and the tracker's).
+
+SIGINT (Ctrl-C) or SIGTERM stops the run cleanly: the outputs are written for the scans done so far,
+``summary.json`` says ``"interrupted": true``, and the command exits with 130.
 
 The camera branch is not used here: it needs the target's reference shoe histogram and a calibrated camera,
 which a log does not carry.
@@ -20,6 +24,7 @@ which a log does not carry.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -239,17 +244,24 @@ def track_log(
         elif odom_topic is not None and odom_topic not in topics:
             warnings.warn(f"{path}: no odometry topic {odom_topic}; tracking without odometry", stacklevel=2)
             odom_topic = None
-        for tracked in track_stream(
-            reader, scan_topic, odom_topic, tracker, detector=detector, map_config=map_config, stats=stats
-        ):
-            step = tracked.step
-            n_steps += 1
-            n_detections += len(step.detections)
-            first_ns = step.stamp_ns if first_ns is None else first_ns
-            last_ns = step.stamp_ns
-            rows.extend(track_rows(tracked, first_ns, tracks_xy))
+        interrupted = None
+        with _stop_on_sigterm():
+            try:
+                for tracked in track_stream(
+                    reader, scan_topic, odom_topic, tracker, detector=detector, map_config=map_config, stats=stats
+                ):
+                    step = tracked.step
+                    n_steps += 1
+                    n_detections += len(step.detections)
+                    first_ns = step.stamp_ns if first_ns is None else first_ns
+                    last_ns = step.stamp_ns
+                    rows.extend(track_rows(tracked, first_ns, tracks_xy))
+            except KeyboardInterrupt as stop:  # SIGINT, or SIGTERM through _stop_on_sigterm: keep what was done
+                interrupted = str(stop) or "SIGINT"
         run = stats.get("run")
         front_end = run.front_end if run is not None else None
+    if interrupted is not None and n_steps == 0:
+        raise KeyboardInterrupt(interrupted)
     if n_steps == 0 or front_end is None:
         raise InputError(f"{path}: fewer than two usable scans on {scan_topic}; nothing to track")
     out.mkdir(parents=True, exist_ok=True)
@@ -291,6 +303,10 @@ def track_log(
         "elapsed_s": round(elapsed, 3),
         "x_real_time": round(log_s / elapsed, 1) if elapsed > 0 else None,
     }
+    summary["interrupted"] = interrupted is not None
+    if interrupted is not None:
+        print(f"fusetrack: warning: {path}: interrupted ({interrupted}) after {n_steps} scans; the outputs hold "
+              "those scans", file=sys.stderr)
     if stats.get("skipped_scans"):
         summary["skip_reason"] = stats["skip_reason"]
         print(
@@ -307,7 +323,46 @@ def track_log(
             file=sys.stderr,
         )
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    _write_config(out / "config.yaml", summary, config, map_config, detector)
+    if interrupted is not None:
+        raise KeyboardInterrupt(interrupted)
     return summary
+
+
+def _write_config(path: Path, summary: dict, tracker: TrackerConfig, mapping: MapConfig | None, detector: str) -> None:
+    """Every setting the run used, as YAML: the command's options and each stage's full config."""
+    import yaml
+
+    from fusetrack.laser.classifier import DetectorConfig
+
+    run = {k: summary[k] for k in ("log", "scan_topic", "odom_topic", "detector", "filter", "n_particles")}
+    doc = {
+        "run": run,
+        "map": (mapping or MapConfig()).model_dump(mode="json"),
+        "detector": DetectorConfig().model_dump(mode="json") if detector == "learned" else None,
+        "tracker": tracker.model_dump(mode="json"),
+    }
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+@contextlib.contextmanager
+def _stop_on_sigterm() -> Iterator[None]:
+    """Turn SIGTERM into a KeyboardInterrupt while tracking (main thread only), so both stop cleanly."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt("SIGTERM")
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _check_output_folder(out: Path) -> None:
