@@ -116,3 +116,18 @@ def test_tum_trajectory_and_occupancy_grid_match_the_csv_outputs(tracked: Path) 
     occupied = (255 - image[row, col]) / 255.0 > meta["occupied_thresh"]  # map_server, negate 0
     assert occupied.all()
     assert (image == 0).sum() <= len(pts)  # nothing occupied but map points
+
+
+def test_a_scan_topic_of_another_type_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from fusetrack.geometry.se2 import Pose2D
+    from fusetrack.io.base import Message
+    from fusetrack.io.writer import BagWriter
+    from fusetrack.messages import Odometry
+
+    bag = tmp_path / "bag"
+    with BagWriter(bag) as w:
+        for k in range(3):
+            w.write(Message("/odom", 1 + k, Odometry(1 + k, "odom", "base_link", Pose2D(0.1 * k, 0, 0))))
+    assert main(["track", str(bag), "--out", str(tmp_path / "o"), "--scan-topic", "/odom"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "/odom holds nav_msgs" in err and "not sensor_msgs/LaserScan" in err

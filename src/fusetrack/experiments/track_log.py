@@ -239,6 +239,12 @@ def track_log(
             scan_topic = find_scan_topic(topics, path)
         elif scan_topic not in topics:
             raise InputError(f"{path}: no scan topic {scan_topic} (has: {', '.join(topics) or 'none'})")
+        elif not topics[scan_topic].msgtype.endswith("LaserScan"):
+            scans = ", ".join(n for n, t in topics.items() if t.msgtype.endswith("LaserScan")) or "none"
+            raise InputError(
+                f"{path}: topic {scan_topic} holds {topics[scan_topic].msgtype}, not sensor_msgs/LaserScan "
+                f"(LaserScan topics: {scans})"
+            )
         if odom_topic == "auto":
             odom_topic = find_odom_topic(topics)
         elif odom_topic is not None and odom_topic not in topics:
