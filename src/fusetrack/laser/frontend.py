@@ -156,7 +156,7 @@ class LaserFrontEnd:
         self.classifier = classifier
         self.detector_config = detector_config
         # recent scans (stamp_ns, scan, laser in O, free-polygon radii) for the seen-through test (module doc)
-        self._history: deque[tuple[int, LaserScan, Pose2D, NDArray[np.float64]]] = deque()
+        self._history: deque[tuple[int, LaserScan, Pose2D, NDArray[np.float64] | None]] = deque()
         if detector == "learned" and classifier is None:
             from fusetrack.laser.classifier import LegClassifier
 
@@ -164,7 +164,6 @@ class LaserFrontEnd:
         # the last two pushes: (scan, localisation step, tracking pose), to hand out the middle one's
         self._recent: deque[tuple[LaserScan, LocalisationStep, Pose2D]] = deque(maxlen=2)
         self._in_window = 0  # trusted scans pushed since the motion window last (re)started
-        self._last_odom: Pose2D | None = None
         self.n_scans = 0
         self.n_steps = 0
         self.n_motion_skipped = 0  # scans whose motion was not computed: a pose of the window was not trusted
@@ -175,26 +174,15 @@ class LaserFrontEnd:
     def laser_in_base(self) -> Pose2D:
         return self.localiser.laser_in_base
 
-    def _tracking_pose(self, loc: LocalisationStep, odom_pose: Pose2D | None) -> Pose2D:
-        """The laser in O after this scan: O moves by the trusted keyframe match's increment; after a failed
-        match by the odometry increment (or, without odometry, the localiser's decaying guess); a recovery
-        against the map, which may jump to correct the guesses before it, moves O by the guess only. So O is
-        W while localisation holds, and never jumps (module doc)."""
+    def _tracking_pose(self, loc: LocalisationStep) -> Pose2D:
+        """The laser in O after this scan: O moves by the trusted keyframe match's increment, else by the
+        localiser's guess (the odometry increment, or without odometry its decaying guess); a recovery against
+        the map, which may jump to correct the guesses before it, moves O by the guess only. So O is W while
+        localisation holds, and never jumps (module doc)."""
         if not self._recent:
-            pose = loc.pose
-        else:
-            _, prev_loc, prev_o = self._recent[-1]
-            if loc.used == "match":
-                inc = prev_loc.pose.between(loc.pose)
-            elif odom_pose is not None and self._last_odom is not None:
-                b = self.laser_in_base
-                inc = b.inverse() @ self._last_odom.between(odom_pose) @ b
-            else:
-                inc = prev_loc.pose.between(loc.guess)
-            pose = prev_o @ inc
-        if odom_pose is not None:
-            self._last_odom = odom_pose
-        return pose
+            return loc.pose
+        _, prev_loc, prev_o = self._recent[-1]
+        return prev_o @ prev_loc.pose.between(loc.pose if loc.used == "match" else loc.guess)
 
     def push(self, scan: LaserScan, odom_pose: Pose2D | None = None) -> FrontEndStep | None:
         """Add ``scan`` with base_link's odometry pose ``odom_pose`` (odom frame) at its stamp, if any.
@@ -211,7 +199,7 @@ class LaserFrontEnd:
             self._in_window = 0
         t0 = time.perf_counter()
         loc = self.localiser.update(scan, odom_pose)
-        tracking = self._tracking_pose(loc, odom_pose)
+        tracking = self._tracking_pose(loc)
         t1 = time.perf_counter()
         # Motion detection never runs on an untrusted pose: a guessed pose puts static walls "in free space".
         if loc.trusted:
@@ -285,6 +273,9 @@ class LaserFrontEnd:
                 if abs(stamps[k] - (stamp - lookback * 1e9)) > 0.25e9 or stamps[k] >= stamp:
                     continue
                 _, old, old_pose, rho = self._history[k]
+                if rho is None:  # computed once, and only for scans a lookback uses
+                    rho = free_space_ranges(old)
+                    self._history[k] = (stamps[k], old, old_pose, rho)
                 points = np.concatenate([leg.points for leg in legs])
                 owner = np.repeat(np.arange(len(legs)), [len(leg.points) for leg in legs])
                 inside = inside_free_space(
@@ -294,7 +285,7 @@ class LaserFrontEnd:
                 with np.errstate(invalid="ignore"):
                     f = np.bincount(owner, weights=inside, minlength=len(legs)) / counts
                 out = np.where(np.isfinite(out), np.fmax(out, f), f)
-        self._history.append((stamp, scan, pose, free_space_ranges(scan)))
+        self._history.append((stamp, scan, pose, None))
         return out
 
     def _detect(self, scan: LaserScan, moving: NDArray[np.bool_], motion_known: bool) -> list[LegDetection]:

@@ -76,7 +76,6 @@ class _Keyframe:
     scan: LaserScan
     mask: NDArray[np.bool_] | None
     pose: Pose2D  # laser in W
-    usable: int = 0  # beams a match can use
 
 
 def _reason_key(reason: str) -> str:
@@ -109,7 +108,6 @@ class LaserLocaliser:
         self.steps_used: dict[str, int] = {"first": 0, "match": 0, "recovered": 0, "guess": 0}
         self.n_keyframes = 0
         self.n_rejected = 0  # matches beyond the platform's speed or turn rate
-        self.n_recovered = 0  # failed keyframe matches re-localised against the map
         self.guess_reasons: dict[str, int] = {}  # why scans were not trusted (numbers stripped), counted
         self.longest_unlocalised_s = 0.0  # longest stretch between trusted poses [s]
         self.longest_unlocalised_scans = 0  # most consecutive guessed scans
@@ -118,7 +116,7 @@ class LaserLocaliser:
         self._velocity: tuple[float, float, float] | None = None  # last trusted motion [m/s, m/s, rad/s], laser frame
         self._unlocalised_since: int | None = None
         self._scaled_configs: dict[int, ScanMatchConfig] = {}
-        self._decimation_cache: tuple | None = None  # (scan, mask, decimated scan, decimated mask)
+        self._decimation_cache: list[tuple] = []  # the last two (scan, mask, decimated scan, decimated mask)
         self._since_recovery = 1 << 30  # failed scans since the last recovery attempt
         # Voxel map: cell key → row; per-row sums of x, y and point counts.
         self._cells: dict[int, int] = {}
@@ -237,9 +235,9 @@ class LaserLocaliser:
         k = -(-scan.n_beams // self.config.match_max_beams)
         if k <= 1:
             return scan, mask
-        cached = self._decimation_cache
-        if cached is not None and cached[0] is scan and cached[1] is mask:
-            return cached[2], cached[3]
+        for cached in self._decimation_cache:  # the keyframe's and the last scan's: each is decimated once
+            if cached[0] is scan and cached[1] is mask:
+                return cached[2], cached[3]
         out = dataclasses.replace(
             scan,
             ranges=np.ascontiguousarray(scan.ranges[::k]),
@@ -247,7 +245,7 @@ class LaserLocaliser:
             intensities=np.zeros(0, np.float32),
         )
         out_mask = None if mask is None else np.ascontiguousarray(mask[::k])
-        self._decimation_cache = (scan, mask, out, out_mask)
+        self._decimation_cache = [*self._decimation_cache[-1:], (scan, mask, out, out_mask)]
         return out, out_mask
 
     def _usable_count(self, scan: LaserScan) -> int:
@@ -325,7 +323,6 @@ class LaserLocaliser:
         pose = guess @ match.pose
         if self._distrust(match, pose, stamp_ns) or match.overlap < 0.5:
             return None
-        self.n_recovered += 1
         return match, pose
 
     def _mark_trusted(self, stamp_ns: int, pose: Pose2D) -> None:
@@ -401,7 +398,7 @@ class LaserLocaliser:
         }
 
     def _new_keyframe(self, scan: LaserScan, mask: NDArray[np.bool_] | None, pose: Pose2D) -> None:
-        self._keyframe = _Keyframe(scan, mask, pose, self._usable_count(scan))
+        self._keyframe = _Keyframe(scan, mask, pose)
         self.n_keyframes += 1
 
     # ------------------------------------------------------------------------------------------------ map
