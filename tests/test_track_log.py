@@ -131,3 +131,13 @@ def test_a_scan_topic_of_another_type_is_one_line(tmp_path: Path, capsys: pytest
     assert main(["track", str(bag), "--out", str(tmp_path / "o"), "--scan-topic", "/odom"]) == 1
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "/odom holds nav_msgs" in err and "not sensor_msgs/LaserScan" in err
+
+
+def test_a_carmen_log_with_one_stamp_for_many_scans(tmp_path: Path, shared_data: Path) -> None:
+    """csail-corrected.log.gz stamps its 406 scans with a handful of coarse times (../shared/data/README.md: the
+    scans GMapping kept): scans at one stamp are not repeats, so none is skipped, and with no time between them
+    the platform's speed cannot be checked, so no match is rejected. Measured: 396 of 406 matched."""
+    summary = track_log(shared_data / "carmen" / "csail-corrected.log.gz", tmp_path)
+    health = summary["localisation"]
+    assert summary["skipped_scans"] == 0 and health["scans"] == 406
+    assert health["rejected"] == 0 and health["matched"] >= 390 and health["reliable"]

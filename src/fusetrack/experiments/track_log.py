@@ -131,8 +131,10 @@ def track_stream(
     detector_config: object | None = None,
 ) -> Iterator[TrackedScan]:
     """Run the laser front end and ``tracker`` over ``reader``: one :class:`TrackedScan` per scan (but the
-    last). Scans whose header stamp is not after the previous one are skipped (counted in ``stats``
-    ``skipped_scans``, with the first reason). The tracker runs in the tracking frame O (FrontEndStep)."""
+    last). A scan whose header stamp is before the previous one's, or that repeats the previous scan, is
+    skipped (counted in ``stats`` ``skipped_scans``, with the first reason). The tracker runs in the
+    tracking frame O (FrontEndStep).
+    """
     from fusetrack.laser.frontend import run_laser_frontend
 
     stats = {} if stats is None else stats
@@ -174,18 +176,23 @@ class _MonotonicScans(Reader):
 
     def messages(self, topics=None):  # noqa: ANN001, ANN201 - the Reader interface
         last = None
+        last_ranges = None
         index = -1
         for msg in self._inner.messages(topics):
             if msg.topic == self._scan_topic:
                 index += 1
                 stamp = int(msg.data.stamp_ns)
-                if last is not None and stamp <= last:
+                ranges = msg.data.ranges
+                # a log with coarse stamps (a CARMEN log of the scans GMapping kept) has many scans at one
+                # stamp: only a scan before the previous one, or the previous one again, is dropped
+                repeat = stamp == last and np.array_equal(ranges, last_ranges, equal_nan=True)
+                if last is not None and (stamp < last or repeat):
                     if not self._stats["skipped_scans"]:
-                        what = "repeats" if stamp == last else "is before"
-                        self._stats["skip_reason"] = f"scan {index}: header stamp {stamp} ns {what} the previous"
+                        what = "repeats the previous scan at" if repeat else "is before the previous scan's"
+                        self._stats["skip_reason"] = f"scan {index}: {what} header stamp {stamp} ns"
                     self._stats["skipped_scans"] += 1
                     continue
-                last = stamp
+                last, last_ranges = stamp, ranges
                 # an id can be reused once its scan is freed: re-insert so the newest entry is the last one
                 self._origin.pop(id(msg.data), None)
                 self._origin[id(msg.data)] = (index, int(msg.stamp_ns))

@@ -281,8 +281,8 @@ class LaserLocaliser:
     def _implausible(self, pose: Pose2D, stamp_ns: int) -> str:
         """"implausible: ..." when reaching ``pose`` from the last trusted pose needs more than the platform's
         speed or turn rate (half a 10 Hz scan of slack: 0.05 s), else ""."""
-        if self._trusted is None:
-            return ""
+        if self._trusted is None or stamp_ns <= self._trusted[0]:
+            return ""  # no time has passed by the stamps (a log with coarse stamps): no speed to judge
         t_stamp, t_pose = self._trusted
         dt = max((stamp_ns - t_stamp) * 1e-9, 0.0) + 0.05
         rel = t_pose.between(pose)
