@@ -99,12 +99,13 @@ class TrackerConfig(BaseModel):
     # confirmed only once one of its detections stood in free space (the place was seen through before:
     # Detection.free_space >= free_space_fraction), or had motion_evidence_fraction of its beams flagged moving
     # by the 3-scan test — motion_evidence_count such detections — or it has moved confirm_travel_m from where
-    # it was born; until then it stays
-    # tentative (it keeps its detections, so it starts no duplicate) and is dropped after lost_timeout_s
-    # without one. A confirmed track that stops keeps going.
+    # it was born; until then it stays tentative (it keeps its detections, so it starts no duplicate) and is
+    # dropped after lost_timeout_s without one. A confirmed track that stops keeps going.
     require_motion_evidence: bool = False
     free_space_fraction: float = Field(0.5, gt=0, le=1)  # [-]
+    motion_evidence_fraction: float = Field(1.0, gt=0, le=1)  # [-]
     motion_evidence_count: int = Field(1, ge=1)  # detections with motion evidence needed [-]
+    confirm_travel_m: float = Field(1.0, gt=0)  # [m]
     # A tentative track is confirmed only when the mean score of its detections (those that carry one) is at
     # least this [-]: a weak detection seen often is still a weak detection. 0: off.
     confirm_score: float = Field(0.0, ge=0, le=1)
@@ -115,8 +116,6 @@ class TrackerConfig(BaseModel):
     # most this old [s]; it lives on unreported up to lost_timeout_s, so a person missed for a moment keeps
     # their id without a coasting track counted where nobody is. None: report every confirmed track.
     report_silent_s: float | None = Field(None, ge=0)
-    confirm_travel_m: float = Field(1.0, gt=0)  # [m]
-    motion_evidence_fraction: float = Field(1.0, gt=0, le=1)  # [-]
     init_speed_mps: float = Field(0.0, ge=0)  # a new track's speed [m/s]
     init_speed_std_mps: float = Field(0.5, gt=0)  # [m/s]: walking is 0-1.5 m/s
     init_heading_std_rad: float = Field(1.5, gt=0)  # [rad]: heading unknown at birth (mean: away from laser)
