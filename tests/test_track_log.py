@@ -137,7 +137,11 @@ def test_a_carmen_log_with_one_stamp_for_many_scans(tmp_path: Path, shared_data:
     """csail-corrected.log.gz stamps its 406 scans with a handful of coarse times (../shared/data/README.md: the
     scans GMapping kept): scans at one stamp are not repeats, so none is skipped, and with no time between them
     the platform's speed cannot be checked, so no match is rejected. Measured: 396 of 406 matched."""
-    summary = track_log(shared_data / "carmen" / "csail-corrected.log.gz", tmp_path)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the reader's documented skips: repeated lines, echoed poses, no mount
+        summary = track_log(shared_data / "carmen" / "csail-corrected.log.gz", tmp_path)
     health = summary["localisation"]
     assert summary["skipped_scans"] == 0 and health["scans"] == 406
     assert health["rejected"] == 0 and health["matched"] >= 390 and health["reliable"]
