@@ -309,18 +309,18 @@ def real_tracker_config(detector: str = "learned") -> TrackerConfig:
     M-of-N life cycle (its detections are moving legs already, with no score or seen-through fraction).
 
     For the learned detector (docs/tracking_real.md §4): a tentative track is confirmed by sequential evidence
-    (TrackerConfig.confirm_llr), the sum over its detections of the log likelihood ratio person / clutter of
-    their cues, reaching 6 (odds of 400) with at least 3 detections, one of them two legs seen together
-    (confirm_pairs). The cues: seen through (the place was free space 0.5-1.5 s before) +2.3, not seen through
-    -1.2 (73 % of the detections within 0.3 m of an annotated person on general_tracking_moving_1 and 7.5 % of
-    negative_2's are seen through: log 0.73/0.075, log 0.27/0.925), the leg probability's log-odds against
-    0.35 (where person and clutter detections are equally frequent), clipped to ±2. It is reported while its
-    last detection is at most 0.4 s old and kept, unreported, for 1 s without one. Detections that do not tell
-    pairs of legs from lone ones (``Detection.legs`` None) keep the earlier rules: 5 hits in the first 7 scans,
-    a mean leg probability of 0.3, and 4 seen-through detections or 1 m of travel unless the mean probability
-    is 0.85 or more. The target (the followed person: its id survives a loss) is the first confirmed track
-    within 3 m and 45° ahead of the laser; a new confirmed track within 2 m of where it was lost takes its id
-    back.
+    (TrackerConfig.confirm_llr), the sum over its detections of the log likelihood ratio person / clutter of their
+    cues, reaching 6 (odds of 400) with at least 3 detections, one of them two legs seen together (confirm_pairs).
+    The cues: the fraction f of its points seen through (the place was free space 0.5-1.5 s before), graded in four
+    bins, f < 0.25: -1.2, 0.25-0.5: +0.71, 0.5-0.75: +1.43, ≥ 0.75: +2.65 (the log ratio of how often detections
+    within 0.3 m of an annotated person on general_tracking_moving_1 and negative_2's detections fall in the bin;
+    the lowest held at the earlier -1.2), the leg probability's log-odds against 0.35 (where person and clutter
+    detections are equally frequent), clipped to ±2. It is reported while its last detection is at most 0.4 s old
+    and kept, unreported, for 1 s without one. Detections that do not tell pairs of legs from lone ones
+    (``Detection.legs`` None) keep the earlier rules: 5 hits in the first 7 scans, a mean leg probability of 0.3,
+    and 4 seen-through detections or 1 m of travel unless the mean probability is 0.85 or more. The target (the
+    followed person: its id survives a loss) is the first confirmed track within 3 m and 45° ahead of the laser; a
+    new confirmed track within 2 m of where it was lost takes its id back.
     """
     if detector == "paper":
         return TrackerConfig(use_colour=False)
@@ -339,6 +339,12 @@ def real_tracker_config(detector: str = "learned") -> TrackerConfig:
         confirm_pairs=1,
         llr_seen_through=2.3,
         llr_not_seen_through=-1.2,
+        # graded by the seen-through fraction f: log(P(f | person) / P(f | clutter)) in four bins, over the 78
+        # detections within 0.3 m of an annotated person on general_tracking_moving_1 (f < 0.25: 12 %, 0.25-0.5:
+        # 15 %, 0.5-0.75: 14 %, 0.75-1: 59 %) and negative_2's 2291 (85 %, 7.6 %, 3.4 %, 4.1 %); the lowest bin
+        # (calibrated -2.0) held at -1.2 so that a clear pair never seen through (a person walking straight away)
+        # still gathers evidence, as before
+        llr_free_space_bins=((0.0, -1.2), (0.25, 0.71), (0.5, 1.43), (0.75, 2.65)),
         llr_score_prior=0.35,
         llr_score_clip=2.0,
         lost_timeout_s=1.0,

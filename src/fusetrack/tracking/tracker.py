@@ -128,6 +128,10 @@ class TrackerConfig(BaseModel):
     llr_min_hits: int = Field(3, ge=1)  # [-]
     llr_seen_through: float = Field(2.3, ge=0)  # [-]
     llr_not_seen_through: float = Field(-1.2, le=0)  # [-]
+    # A graded seen-through cue instead of the two values above: ((lower edge of free_space, log LR), ...)
+    # in increasing order of the edge; a detection takes the log LR of the last edge at or below its
+    # free_space. None: the two values above.
+    llr_free_space_bins: tuple[tuple[float, float], ...] | None = None
     llr_score_prior: float = Field(0.35, gt=0, lt=1)  # [-]
     llr_score_clip: float = Field(2.0, ge=0)  # [-]
     llr_miss: float = Field(0.0, le=0)  # [-]
@@ -692,7 +696,10 @@ class Tracker:
         """The log likelihood ratio, person against clutter, of one detection's cues (TrackerConfig.confirm_llr)."""
         cfg = self.config
         llr = 0.0
-        if d.free_space is not None:
+        if d.free_space is not None and cfg.llr_free_space_bins:
+            llr += next((v for edge, v in reversed(cfg.llr_free_space_bins) if d.free_space >= edge),
+                        cfg.llr_free_space_bins[0][1])
+        elif d.free_space is not None:
             llr += cfg.llr_seen_through if d.free_space >= cfg.free_space_fraction else cfg.llr_not_seen_through
         if d.score is not None:
             s = min(max(float(d.score), 1e-6), 1 - 1e-6)
