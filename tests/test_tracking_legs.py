@@ -79,6 +79,16 @@ def test_evidence_is_held_at_minus_the_threshold() -> None:
     assert _run(stood + [(0.5, 1.0, 2)] * 10) == 20 + 4 - 1
 
 
+def test_graded_bins_must_rise_from_zero() -> None:
+    from pydantic import ValidationError
+
+    from fusetrack.tracking.tracker import TrackerConfig
+
+    for bins in [((0.25, 1.0),), ((0.0, -1.0), (0.5, 1.0), (0.5, 2.0)), ((0.0, -1.0), (1.5, 1.0)), ()]:
+        with pytest.raises(ValidationError, match="llr_free_space_bins"):
+            TrackerConfig(llr_free_space_bins=bins)
+
+
 def test_detections_without_a_leg_count_keep_the_m_of_n_rules() -> None:
     """The evidence test needs the leg count; without one (Detection.legs None) a track is confirmed by
     real_tracker_config's M-of-N rules: 5 hits in 7 scans with 4 seen-through detections: the 5th hit, step 4."""

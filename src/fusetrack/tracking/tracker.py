@@ -39,7 +39,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from fusetrack.errors import input_error
 from fusetrack.filters.base import CAMERA, LASER, ColourEvidence, Estimate, PersonFilter, RangeBearing
@@ -166,6 +166,16 @@ class TrackerConfig(BaseModel):
     # (a shoe's size plus the camera's position noise) on this background distance [-].
     colour_radius_m: float = Field(0.2, gt=0)
     colour_background: float = Field(0.9, ge=0, le=1)
+
+    @field_validator("llr_free_space_bins")
+    @classmethod
+    def _bins_in_order(cls, bins: tuple[tuple[float, float], ...] | None) -> tuple[tuple[float, float], ...] | None:
+        if bins is None:
+            return None
+        edges = [edge for edge, _ in bins]
+        if not edges or edges[0] != 0.0 or edges[-1] > 1 or any(b <= a for a, b in zip(edges, edges[1:], strict=False)):
+            raise ValueError(f"the bins' lower edges must rise from 0 to at most 1 (free-space fractions), got {edges}")
+        return bins
 
 
 
