@@ -235,10 +235,14 @@ def test_sigterm_stops_cleanly_and_keeps_what_was_done(tmp_path: Path) -> None:
         [sys.executable, "-m", "fusetrack.cli", "track", str(bag), "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
-    deadline = time.monotonic() + 60
-    while not out.is_dir() and time.monotonic() < deadline:  # the folder is made before the log is read
+    tracks_csv = out / "tracks.csv"
+    deadline = time.monotonic() + 120
+    # Stop once tracks are on disk (flushed every 200 rows, ~1 s of tracking into the 3000 scans), not after a
+    # fixed sleep: on a loaded machine the start-up alone can take seconds.
+    while time.monotonic() < deadline and proc.poll() is None:
+        if tracks_csv.is_file() and tracks_csv.stat().st_size > 1000:
+            break
         time.sleep(0.1)
-    time.sleep(4.0)  # well into the 3000 scans (about 12 s of tracking here)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+import weakref
 import zipfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -81,13 +82,12 @@ def _open_zipped_bag(path: Path, **kwargs: Any) -> Reader:
                 raise
     except (zipfile.BadZipFile, OSError, EOFError) as err:
         raise input_error(path, f"cannot unzip: {err}") from err
-    kwargs.setdefault("source", f"{path} ({target.name})")
     try:
-        reader = RosbagReader(target, **kwargs)
+        kwargs.setdefault("source", f"{path} ({target.name})")
+        return _TempDirReader(RosbagReader(target, **kwargs), tmp)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return _TempDirReader(reader, tmp)
 
 
 class _TempDirReader(Reader):
@@ -97,6 +97,9 @@ class _TempDirReader(Reader):
         self._inner = inner
         self._tmpdir = tmpdir
         self.source = inner.source
+        # A SIGTERM/Ctrl-C that lands after this reader is made but before the caller's ``with`` takes it would
+        # leave the unzipped bag behind: the folder also goes when the reader is collected or the process exits.
+        self._remove_tmpdir = weakref.finalize(self, shutil.rmtree, str(tmpdir), True)
 
     def topics(self) -> dict[str, TopicInfo]:
         return self._inner.topics()
@@ -108,7 +111,7 @@ class _TempDirReader(Reader):
         try:
             self._inner.close()
         finally:
-            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            self._remove_tmpdir()
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
