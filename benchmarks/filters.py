@@ -64,6 +64,7 @@ LIBRARIES = ("fusetrack_BF", "fusetrack_FPF", "stonesoup", "pfilter", "particles
 PEERS = ("stonesoup", "pfilter", "particles")
 N_VALUES = (100, 1_000, 10_000, 100_000)
 TARGET_FPF_MS = {100: 0.1, 10_000: 3.0}  # [ms] per FPF step, the issue's targets
+TARGET_FASTEST_PEER_RATIO = 3.0  # the BF step this many times faster than the fastest peer, at every N
 CPU = 0  # the core every timing runs on
 
 
@@ -688,6 +689,12 @@ def main(argv: list[str] | None = None) -> int:
             if n >= 1_000:
                 targets.append({"what": f"BF faster than {peer}, N={n}", "ratio": r,
                                 "pass": None if r is None else r > 1.0})
+    # the issue's target: the bootstrap step at least TARGET_FASTEST_PEER_RATIO x faster than the fastest peer
+    for i, n in enumerate(n_values):
+        known = [rs[i] for rs in ratios.values() if rs[i] is not None]
+        r = min(known) if known else None
+        targets.append({"what": f"BF >= {TARGET_FASTEST_PEER_RATIO:g}x faster than the fastest peer, N={n}",
+                        "ratio": r, "pass": None if r is None else r >= TARGET_FASTEST_PEER_RATIO})
     notes = [r.note for rs in results.values() for r in rs if r.note]
     env = environment()
     out = {

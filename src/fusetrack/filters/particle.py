@@ -334,15 +334,16 @@ class ParticleFilter(PersonFilter):
                 return
             np.subtract(X[:, 0], xl, out=dxy[0])
             np.subtract(X[:, 1], yl, out=dxy[1])
-        if weigh:
-            np.arctan2(dxy[1], dxy[0], out=bearing)
-            kern.add_loglik(X, dxy, bearing, prep.kinds, prep.z, prep.R, tl, sym, logw)
-        d = _NO_COLOUR if colour is None else self._colour_distances(colour, X)
+        top = -math.inf
+        if weigh:  # the likelihood kernel also finds the largest log weight (NaN → −inf)
+            top = kern.add_loglik(X, dxy, prep.kinds, prep.z, prep.R, tl, sym, logw)
         self.particles = X
         w = self._w
-        top, bad = kern.colour_top(logw, d, self._sigma_b, self._cnorm)
-        if bad:
-            self._warn(f"colour evidence: {bad} non-finite Bhattacharyya distances taken as 1 (no match)")
+        if colour is not None or not weigh:  # the colour term, or the max of the predictive weights
+            d = _NO_COLOUR if colour is None else self._colour_distances(colour, X)
+            top, bad = kern.colour_top(logw, d, self._sigma_b, self._cnorm)
+            if bad:
+                self._warn(f"colour evidence: {bad} non-finite Bhattacharyya distances taken as 1 (no match)")
         if top > -math.inf and top != math.inf:
             s = 0.0
             if self.n >= _NUMPY_EXP_MIN_N:

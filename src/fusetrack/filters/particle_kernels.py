@@ -322,18 +322,28 @@ def _gate(px, py, w, c0, c1, q0, q1, kinds, zs, Rs, xl, yl, tl):  # noqa: ANN001
     return best, p00, p11
 
 
-def _add_loglik(P, dxy, bearing, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba kernel
+def _add_loglik(P, dxy, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba kernel
     """logw (N,) += log p(Z | P) = Σ_j log N(z_j; H_j(P), R_j) (Eq. 1, 11), as
-    :func:`models.measurement_log_likelihood` computes it, in one pass.
+    :func:`models.measurement_log_likelihood` computes it, in one pass; returns the largest log weight
+    (a NaN log weight becomes −inf, as in :func:`_colour_top`, so that without colour evidence that pass is
+    not needed).
 
-    P (N, 4) states; dxy (2, N) their position − the laser's [m]; bearing (N,) = atan2(dxy[1], dxy[0])
-    [rad] (world frame); kinds (M,), zs (M, 2), Rs (M, 2, 2); tl [rad] the laser heading. sym: the
+    P (N, 4) states; dxy (2, N) their position − the laser's [m] (the bearing atan2(dxy[1], dxy[0]) is
+    computed here: the same libm ``atan2`` numpy's ``arctan2`` calls on this x86-64 build, bit for bit, and a
+    pass over N fewer); kinds (M,), zs (M, 2), Rs (M, 2, 2); tl [rad] the laser heading. sym: the
     off-diagonal of R is ½(R01 + R10) (the FPF's convention) rather than R01
     (:func:`models.gaussian_logpdf_2d`'s); the two agree on a symmetric R.
     """
     m = kinds.shape[0]
+    top = -np.inf
     if m == 0:
-        return
+        for i in range(logw.shape[0]):
+            lw = logw[i]
+            if lw != lw:
+                logw[i] = -np.inf
+            elif lw > top:
+                top = lw
+        return top
     rb = False
     ia = np.empty(m)
     ib = np.empty(m)
@@ -356,7 +366,7 @@ def _add_loglik(P, dxy, bearing, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 
             dx = dxy[0, i]
             dy = dxy[1, i]
             nr = math.sqrt(dx * dx + dy * dy)
-            nb = bearing[i] - tl
+            nb = math.atan2(dy, dx) - tl
         quad = 0.0
         for j in range(m):
             if kinds[j] == 0:
@@ -366,7 +376,13 @@ def _add_loglik(P, dxy, bearing, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 
                 d0 = zs[j, 0] - P[i, 0]
                 d1 = zs[j, 1] - P[i, 1]
             quad += ic[j] * d0 * d0 - 2.0 * ib[j] * d0 * d1 + ia[j] * d1 * d1
-        logw[i] += const - 0.5 * quad
+        lw = logw[i] + (const - 0.5 * quad)
+        if lw != lw:
+            lw = -np.inf
+        elif lw > top:
+            top = lw
+        logw[i] = lw
+    return top
 
 
 def _colour_top(logw, d, sigma_b, cnorm):  # noqa: ANN001 - numba kernel
