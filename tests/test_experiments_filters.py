@@ -163,3 +163,21 @@ def test_synthetic_errors_are_correlated_as_configured():
     lag1 = np.sum(d[1:][pair] * d[:-1][pair]) / np.sqrt(np.sum(d[1:][pair] ** 2) * np.sum(d[:-1][pair] ** 2))
     assert lag1 == pytest.approx(cfg.laser_noise_corr[0], abs=0.1)
     assert np.nanmean(e) == pytest.approx(cfg.laser_bias_r_m, abs=0.005)
+
+
+def test_measured_noise_table_checks_fusion_and_says_why(measured):
+    """``--noise measured`` output: the fusion target per N ≥ 10 (FPF ≤ LPF and ≤ CI), and the biases behind a
+    failure. Uncorrected, the FPF is pulled towards the camera's 7.9 cm bias, behind the LPF (the test above):
+    every N fails and the reason names the biases in use."""
+    assert measured["measured_biases"] == {k: MEASURED_ERRORS[k] for k in ("laser_bias_r_m", "camera_bias_r_m")}
+    text = format_table(measured)
+    assert "fusion on the measured errors" in text
+    checked = [line for line in text.splitlines() if line.strip().startswith("N=")
+               and ("PASS" in line or "FAIL" in line)]
+    assert len(checked) == sum(n >= 10 for n in PARTICLES)
+    me = measured["mean_error"]
+    for line in checked:
+        n = line.split()[0][2:]
+        fails = me["FPF"][n] > me["LPF"][n] or me["FPF"][n] > me["CI"]
+        assert line.endswith("FAIL" if fails else "PASS")
+    assert "camera's range bias -7.9 cm against the laser's -5.4 cm" in text

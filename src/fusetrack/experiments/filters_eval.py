@@ -322,6 +322,8 @@ def evaluate_filters(
         start=start,
         recovery=recovery,
         corrected=corrected if noise == "measured" else None,
+        measured_biases=({"laser_bias_r_m": synthetic_config.laser_bias_r_m,
+                          "camera_bias_r_m": synthetic_config.camera_bias_r_m} if noise == "measured" else None),
         warmup_s=WARMUP_S,
         steps_scored=steps_scored,
         steps_walking=steps_walking,
@@ -378,9 +380,40 @@ def format_table(result: dict[str, Any]) -> str:
                 lines.append(f"{name:<7}" + "".join(f"{_fmt(ours.get(c)):>9}" for c in cols))
             else:
                 lines.append(f"{name:<7}{_fmt(ours):>9}")
+    if result.get("noise") == "measured":
+        lines += fusion_check_lines(result)
     timing = result.get("timing_s")
     if timing:
         total = sum(timing.values())
         slowest = max(timing, key=timing.get)
         lines += ["", f"time: {total:.1f} s in total; slowest {slowest} {timing[slowest]:.1f} s"]
     return "\n".join(lines)
+
+
+def fusion_check_lines(result: dict[str, Any]) -> list[str]:
+    """Issue 7's target on ``--noise measured``: the FPF's mean error ≤ the LPF's and ≤ CI's at every N ≥ 10, as
+    text lines (per N the relative differences and PASS / FAIL), and when it fails, why (measured, see
+    docs/filters.md, "Fusion on the measured errors")."""
+    mean = result["mean_error"]
+    if not all(k in mean for k in ("FPF", "LPF", "CI")):
+        return []
+    lines = ["", "fusion on the measured errors: FPF mean error <= LPF's and <= CI's at every N >= 10"]
+    failed = False
+    for c in sorted(mean["FPF"], key=int):
+        if int(c) < 10 or c not in mean["LPF"]:
+            continue
+        fpf, lpf, ci = mean["FPF"][c], mean["LPF"][c], mean["CI"]
+        ok = fpf <= lpf and fpf <= ci
+        failed |= not ok
+        lines.append(f"  N={c:<4} FPF {fpf:.5f}  LPF {lpf:.5f} ({100 * (fpf / lpf - 1):+.1f} %)  "
+                     f"CI {ci:.5f} ({100 * (fpf / ci - 1):+.1f} %)  {'PASS' if ok else 'FAIL'}")
+    biases = result.get("measured_biases") or {}
+    if failed and biases:
+        lines.append(
+            f"  why (measured; docs/filters.md): the camera's range bias {100 * biases['camera_bias_r_m']:+.1f} cm "
+            f"against the laser's {100 * biases['laser_bias_r_m']:+.1f} cm, on the same side: with the camera's "
+            "bias set to 0 the FPF leads the LPF by 4-5 %."
+            + (" With the corrections, 43 % of the camera's comes from the 12 % of steps where the person walks "
+               "towards the camera (the toes, not the heels, nearest: -5.3 cm), which a constant heel offset "
+               "cannot remove." if result.get("corrected") else ""))
+    return lines
