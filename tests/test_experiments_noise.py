@@ -14,6 +14,7 @@ from fusetrack.experiments.noise_model import (
     ground_range_bearing,
     laser_noise_table,
     pixel_of_ground,
+    shoe_nearest_offset,
 )
 from fusetrack.sim.config import SimConfig
 
@@ -102,3 +103,16 @@ def test_ground_projection_round_trip_agrees_with_the_general_backprojection():
                                world_T_camera_optical(robot, cfg))
     lp = laser_mount_pose2d(cfg)
     np.testing.assert_allclose(np.hypot(pts[:, 0] - lp.x, pts[:, 1] - lp.y), r, atol=1e-9)
+
+
+def test_shoe_nearest_offset_is_the_footprint_corner_nearest_the_camera():
+    """The closed form (L/2)|cos α| + (W/2)|sin α| − f cos α against the footprint's four corners: with the ray
+    along +x (the camera far away at −x), the nearest point is the corner of smallest x; its distance behind the
+    leg axis (at the origin) is −min x. α = 0 is the heel offset L/2 − f, α = π the toes L/2 + f."""
+    L, W, f = 0.27, 0.10, 0.07
+    for alpha in np.linspace(-math.pi, math.pi, 73):
+        c, s = math.cos(alpha), math.sin(alpha)
+        corners = [(f + a * L / 2) * c - b * W / 2 * s for a in (-1, 1) for b in (-1, 1)]  # x of each corner
+        assert shoe_nearest_offset(alpha, L, W, f) == pytest.approx(-min(corners), abs=1e-12)
+    assert shoe_nearest_offset(0.0, L, W, f) == pytest.approx(0.065)
+    assert shoe_nearest_offset(math.pi, L, W, f) == pytest.approx(0.205)

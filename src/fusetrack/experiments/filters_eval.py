@@ -413,7 +413,8 @@ def fusion_check_lines(result: dict[str, Any]) -> list[str]:
             f"  why (measured; docs/filters.md): the camera's range bias {100 * biases['camera_bias_r_m']:+.1f} cm "
             f"against the laser's {100 * biases['laser_bias_r_m']:+.1f} cm, on the same side: with the camera's "
             "bias set to 0 the FPF leads the LPF by 4-5 %."
-            + (" With the corrections, 43 % of the camera's comes from the 12 % of steps where the person walks "
-               "towards the camera (the toes, not the heels, nearest: -5.3 cm), which a constant heel offset "
-               "cannot remove." if result.get("corrected") else ""))
+            + (" With the corrections, 44 % of the camera's comes from the 11 % of steps where the person walks "
+               "towards the camera (the toes, not the heels, nearest: -5.9 cm), which a constant heel offset "
+               "cannot remove; the shoe geometry's offset at the walking direction would (docs/filters.md)."
+               if result.get("corrected") else ""))
     return lines

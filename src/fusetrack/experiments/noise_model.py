@@ -348,6 +348,9 @@ class CameraContactTable:
     bins: list[tuple[float, float, ErrorStats]]
     frac_outside: float
     n_steps: int
+    #: the same errors split by the walking direction relative to the camera's ray: "away" (the shoes' mean
+    #: |yaw − ray| < 90°, the heels nearest the camera) and "towards" (the toes nearest)
+    by_direction: dict[str, ErrorStats] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -355,7 +358,18 @@ class CameraContactTable:
             "bins": [{"r_lo": lo, "r_hi": hi, **s.as_dict()} for lo, hi, s in self.bins],
             "frac_outside": self.frac_outside,
             "n_steps": self.n_steps,
+            "by_direction": {k: v.as_dict() for k, v in self.by_direction.items()},
         }
+
+
+def shoe_nearest_offset(alpha: ArrayLike, length_m: float, width_m: float, forward_m: float) -> NDArray[np.float64]:
+    """How far [m] behind the leg axis, along the camera's ray, the shoe's point nearest the camera lies, for a
+    shoe (footprint length × width [m], centre ``forward_m`` [m] ahead of the leg axis) whose yaw is ``alpha``
+    [rad] from the ray's direction: the support function of the footprint, (L/2)|cos α| + (W/2)|sin α|, less the
+    centre's offset along the ray, forward·cos α. α = 0 (walking away): L/2 − forward, the heel offset (6.5 cm for
+    the simulator's shoe); α = π (walking towards): L/2 + forward, the toes (20.5 cm); α = ±π/2: W/2."""
+    a = np.asarray(alpha, dtype=np.float64)
+    return 0.5 * length_m * np.abs(np.cos(a)) + 0.5 * width_m * np.abs(np.sin(a)) - forward_m * np.cos(a)
 
 
 def camera_contact_table(
@@ -368,6 +382,9 @@ def camera_contact_table(
     cell_px: float = CELL_PX,
     config: Any = None,
     heel_offset_m: float = 0.0,
+    offset_from: str = "constant",
+    heading_std_rad: float = 0.0,
+    seed: int = 0,
 ) -> CameraContactTable:
     """Error of the camera's Z_C from shoe contact points, geometrically (no rendering, no occlusion).
 
@@ -377,8 +394,16 @@ def camera_contact_table(
     laser of the midpoint of the two shoes' points; error against the truth (midpoint of the leg axes).
     ``heel_offset_m`` [m]: each shoe's point first moved that far along its ray by
     :func:`fusetrack.vision.frontend.heel_to_axis` (the corrected front end; the ray taken from the laser,
-    which the sim mounts put a few cm from the camera).
+    which the sim mounts put a few cm from the camera). ``offset_from``: "constant" (that offset), or the shoe
+    geometry's offset :func:`shoe_nearest_offset` per shoe at the angle between the ray and "shoe_yaw" (each
+    shoe's true yaw) or "walking_direction" (the direction of the leg-axis midpoint's motion, plus
+    N(0, ``heading_std_rad``²) drawn from ``seed``: a tracker's heading estimate) — what a front end that knew the
+    walking direction could correct; a diagnostic, not the front end's behaviour.
     """
+    if offset_from not in ("constant", "shoe_yaw", "walking_direction"):
+        from fusetrack.errors import ConfigError
+
+        raise ConfigError(f"offset_from {offset_from!r}: expected 'constant', 'shoe_yaw' or 'walking_direction'")
     from fusetrack.sim.config import SimConfig
     from fusetrack.sim.mount import laser_mount_pose2d
     from fusetrack.sim.truth import prepare_run
@@ -386,7 +411,9 @@ def camera_contact_table(
 
     base = config or SimConfig()
     cam = base.camera
-    er, ephi, rr, rid = [], [], [], []
+    ppl = base.people
+    heading_rng = np.random.default_rng(seed)
+    er, ephi, rr, rid, towards = [], [], [], [], []
     outside = 0
     n_steps = 0
     run_no = 0
@@ -398,12 +425,19 @@ def camera_contact_table(
             times = np.arange(int(math.ceil(duration_s / dt_s - 1e-9))) * dt_s
             lps = compose_arrays(run.motion.pose_at(times), laser_mount_pose2d(cfg).as_array())
             truth = walker.position(times)
+            walk_dir = np.arctan2(np.gradient(truth[:, 1]), np.gradient(truth[:, 0]))  # [rad] world
             for k, t in enumerate(times):
                 lp = lps[k]
                 n_steps += 1
                 _, shoes = walker.parts(float(t))
                 floor_pts = []
+                alphas = []  # [rad] each shoe's yaw (or the walking direction) relative to its ray from the laser
                 for s in shoes:
+                    ray = math.atan2(s.y - lp[1], s.x - lp[0])
+                    yaw = s.yaw
+                    if offset_from == "walking_direction":
+                        yaw = walk_dir[k] + heading_std_rad * heading_rng.standard_normal()
+                    alphas.append(float(wrap_angle(yaw - ray)))
                     # the footprint's outline every ~1 cm: the cells it crosses are the contact cells
                     c, sn = math.cos(s.yaw), math.sin(s.yaw)
                     a = np.r_[np.linspace(-1, 1, 28), np.ones(11), np.linspace(1, -1, 28), -np.ones(11)]
@@ -425,7 +459,14 @@ def camera_contact_table(
                 if len(floor_pts) < 2:
                     outside += 1
                     continue
-                m = np.mean(heel_to_axis(np.array(floor_pts), np.zeros(2), heel_offset_m), axis=0)
+                if offset_from == "constant":
+                    m = np.mean(heel_to_axis(np.array(floor_pts), np.zeros(2), heel_offset_m), axis=0)
+                else:
+                    off = shoe_nearest_offset(alphas, ppl.shoe_length_m, ppl.shoe_width_m, ppl.shoe_forward_m)
+                    m = np.mean([heel_to_axis(np.array([fp]), np.zeros(2), float(o))[0]
+                                 for fp, o in zip(floor_pts, off, strict=True)], axis=0)
+                towards.append(float(np.mean(np.abs([wrap_angle(sh.yaw - math.atan2(sh.y - lp[1], sh.x - lp[0]))
+                                                      for sh in shoes]))) >= math.pi / 2)
                 dx, dy = truth[k] - lp[:2]
                 r_true, phi_true = math.hypot(dx, dy), math.atan2(dy, dx) - lp[2]
                 er.append(math.hypot(m[0], m[1]) - r_true)
@@ -446,7 +487,10 @@ def camera_contact_table(
         msk = (rr_a >= lo) & (rr_a < hi)
         if msk.sum() >= 20:
             bins.append((float(lo), float(hi), stats(msk)))
-    return CameraContactTable(stats(np.ones(len(er_a), dtype=bool)), bins, outside / max(n_steps, 1), n_steps)
+    tw = np.array(towards, dtype=bool)
+    by_direction = {k: stats(msk) for k, msk in (("away", ~tw), ("towards", tw)) if msk.any()}
+    return CameraContactTable(stats(np.ones(len(er_a), dtype=bool)), bins, outside / max(n_steps, 1), n_steps,
+                              by_direction)
 
 
 # --- process noise -------------------------------------------------------------------------------------
