@@ -233,7 +233,7 @@ class ParticleFilter(PersonFilter):
         self._ratio = config.weight_form == "ratio"
         self._sigma_b = float(config.sigma_b)
         self._cnorm = math.log(math.sqrt(2.0 * math.pi) * self._sigma_b)  # log(√(2π)σ_B) of Eq. 17
-        self._eps = np.empty((self.n, 4))  # standard normals of one move
+        self._eps = np.empty((self.n, 4))  # the standard normals of a move skipped by a recovery
         self._w = np.empty(self.n)  # normalised weights
         self._idx = np.empty(self.n, dtype=np.int64)  # resampling indices
         self._r = np.empty(self.n if config.resampling == "stratified" else 1)  # resampling uniforms
@@ -307,22 +307,20 @@ class ParticleFilter(PersonFilter):
         sym = False  # R's off-diagonal as models.gaussian_logpdf_2d takes it (the FPF symmetrises it)
         q0, q1 = self._q2[0] * dt, self._q2[1] * dt  # [m²] Σ_P(dt) of the position
         if dt > 0.0:
-            eps = self._eps
-            self.rng.standard_normal(out=eps)
             out = np.empty((self.n, 4))
             if self.proposal == "optimal" and m > 0:
                 kern.motion_offsets(X, dt, xl, yl, self._fxy, dxy)
                 # the innovation test on f(X′) + Σ_P before the move (the FPF's proposal needs f(X′) anyway)
                 if self._lost(kern.gate(self._fxy[0], self._fxy[1], self._w, q0, q1, q0, q1, prep.kinds, prep.z,
-                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
+                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt, skips_move=True):
                     return
-                np.arctan2(dxy[1], dxy[0], out=bearing)  # numpy's is vectorised, ~10x numba's scalar atan2
-                kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, eps, self._ratio,
-                              self._fxy, dxy, bearing, out, logw)
+                np.arctan2(dxy[1], dxy[0], out=bearing)  # the bearings of f(X′), for the linearisation
+                kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, self.rng, self._ratio,
+                              self._fxy, dxy, bearing, out, logw)  # draws its (N, 4) normals itself
                 weigh = self._ratio  # the predictive weight is complete without it
                 sym = True
             else:  # the bootstrap filter, or no measurement: the motion prior is the proposal
-                kern.bf_move(X, dt, self._q2, xl, yl, eps, out, dxy)
+                kern.bf_move(X, dt, self._q2, xl, yl, self.rng, out, dxy)  # draws its (N, 4) normals itself
                 # the moved particles are draws of f(X′) + noise: their moments hold Σ_P already
                 if m > 0 and self._lost(kern.gate(out[:, 0], out[:, 1], self._w, 0.0, 0.0, q0, q1, prep.kinds,
                                                   prep.z, prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
@@ -360,15 +358,21 @@ class ParticleFilter(PersonFilter):
             self._resample(n_eff, w)
 
     def _lost(self, gate: tuple[float, float, float], prep: models.PreparedMeasurements, xl: float, yl: float,
-              tl: float, dt: float) -> bool:
+              tl: float, dt: float, skips_move: bool = False) -> bool:
         """Book the innovation test ``gate`` = (min d², proposal var_x, var_y) of :func:`_gate`; after
-        ``recovery_misses`` failed updates in a row re-initialise on the measurements and return True."""
+        ``recovery_misses`` failed updates in a row re-initialise on the measurements and return True.
+
+        ``skips_move``: the test runs before the move (the FPF), which draws the move's (N, 4) normals itself; a
+        recovery skips the move, so those normals are drawn (and dropped) first, keeping the Generator's stream
+        what it is when the normals are drawn up front (a seed gives the same run either way)."""
         d2, pvx, pvy = gate
         if dt > 0.0:
             self._spread_floor = max(math.sqrt(0.5 * (pvx + pvy)), _MIN_SPREAD)
         self._misses = self._misses + 1 if d2 > self._gate_d2 else 0
         if not (self.config.recovery and self._misses >= self.config.recovery_misses):
             return False
+        if skips_move:
+            self.rng.standard_normal(out=self._eps)
         self._recover(prep, np.array([xl, yl, tl]), dt,
                       f"lost the target: {self._misses} updates in a row outside the "
                       f"{self.config.recovery_gate_probability:.1%} innovation gate (d² = {d2:.0f})")
