@@ -136,7 +136,7 @@ def _folded(Y: np.ndarray) -> np.ndarray:
     return Y
 
 
-@pytest.mark.parametrize("n", [300, 3000])
+@pytest.mark.parametrize("n", [300, 3000, 10_000])  # 10⁴ ≥ _KERNEL_NORMALS_MIN_N: the kernel draws the normals
 def test_bootstrap_step_equals_sample_motion_and_likelihoods(n: int) -> None:
     f = _filter("bootstrap", n, NO_RESAMPLING)
     X, lw, rng = f.particles.copy(), f.log_weights.copy(), _clone_rng(f)
@@ -208,7 +208,7 @@ def _fpf_reference(X, meas, config, rng, ratio):
     return Y, lik + prior - proposal, prep
 
 
-@pytest.mark.parametrize("n", [300, 3000])
+@pytest.mark.parametrize("n", [300, 3000, 10_000])  # 10⁴: the kernel draws the normals from the Generator
 @pytest.mark.parametrize("form", ["ratio", "predictive"])
 def test_fpf_step_equals_the_stacked_optimal_proposal(n: int, form: str) -> None:
     config = FilterConfig(n_threshold_fraction=1e-9, weight_form=form)

@@ -87,6 +87,11 @@ _NO_UNIFORMS = np.zeros((0, 2))  # "no diversity step" for the resampling kernel
 #: From this many particles on, the weights' exp runs as numpy's vectorised ufunc (≈ 2x faster a
 #: particle than a compiled scalar loop, but ≈ 2 µs of call overhead).
 _NUMPY_EXP_MIN_N = 1024
+#: From this many particles on, the move kernels draw their (N, 4) standard normals from the Generator themselves
+#: (the same numbers; the block is not written and read back, and numba's ziggurat is ≈ 15 % faster than
+#: numpy's call), below it numpy fills the block: handing a Generator to numba costs ≈ 20-60 µs a call, which
+#: the saving (≈ 10-15 ns a particle) repays from a few thousand particles on.
+_KERNEL_NORMALS_MIN_N = 8192
 
 
 @functools.cache
@@ -233,7 +238,7 @@ class ParticleFilter(PersonFilter):
         self._ratio = config.weight_form == "ratio"
         self._sigma_b = float(config.sigma_b)
         self._cnorm = math.log(math.sqrt(2.0 * math.pi) * self._sigma_b)  # log(√(2π)σ_B) of Eq. 17
-        self._eps = np.empty((self.n, 4))  # the standard normals of a move skipped by a recovery
+        self._eps = np.empty((self.n, 4))  # the standard normals of one move (below _KERNEL_NORMALS_MIN_N)
         self._w = np.empty(self.n)  # normalised weights
         self._idx = np.empty(self.n, dtype=np.int64)  # resampling indices
         self._r = np.empty(self.n if config.resampling == "stratified" else 1)  # resampling uniforms
@@ -308,19 +313,22 @@ class ParticleFilter(PersonFilter):
         q0, q1 = self._q2[0] * dt, self._q2[1] * dt  # [m²] Σ_P(dt) of the position
         if dt > 0.0:
             out = np.empty((self.n, 4))
+            eps, draw = self._eps, self.rng if self.n >= _KERNEL_NORMALS_MIN_N else None
+            if draw is None:
+                self.rng.standard_normal(out=eps)
             if self.proposal == "optimal" and m > 0:
                 kern.motion_offsets(X, dt, xl, yl, self._fxy, dxy)
                 # the innovation test on f(X′) + Σ_P before the move (the FPF's proposal needs f(X′) anyway)
                 if self._lost(kern.gate(self._fxy[0], self._fxy[1], self._w, q0, q1, q0, q1, prep.kinds, prep.z,
-                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt, skips_move=True):
+                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt, skips_move=draw is not None):
                     return
                 np.arctan2(dxy[1], dxy[0], out=bearing)  # the bearings of f(X′), for the linearisation
-                kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, self.rng, self._ratio,
-                              self._fxy, dxy, bearing, out, logw)  # draws its (N, 4) normals itself
+                kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, eps, draw, self._ratio,
+                              self._fxy, dxy, bearing, out, logw)
                 weigh = self._ratio  # the predictive weight is complete without it
                 sym = True
             else:  # the bootstrap filter, or no measurement: the motion prior is the proposal
-                kern.bf_move(X, dt, self._q2, xl, yl, self.rng, out, dxy)  # draws its (N, 4) normals itself
+                kern.bf_move(X, dt, self._q2, xl, yl, eps, draw, out, dxy)
                 # the moved particles are draws of f(X′) + noise: their moments hold Σ_P already
                 if m > 0 and self._lost(kern.gate(out[:, 0], out[:, 1], self._w, 0.0, 0.0, q0, q1, prep.kinds,
                                                   prep.z, prep.R, xl, yl, tl), prep, xl, yl, tl, dt):

@@ -63,15 +63,15 @@ def _motion_offsets(X, dt, xl, yl, fxy, dxy):  # noqa: ANN001 - numba kernel
         dxy[1, i] = fy - yl
 
 
-def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, rng, ratio, fxy, dxy, fb, out, logw):  # noqa: ANN001 - numba kernel
+def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, fb, out, logw):  # noqa: ANN001 - numba kernel
     """Draw every particle from the linearised optimal proposal and add its log weight increment.
 
     X (N, 4) at t−1; dt [s]; q2 (4,) process variances per second (Σ_P(dt) = diag(q2)·dt); kinds (M,),
-    zs (M, 2), Rs (M, 2, 2) (validated SPD); the laser pose xl, yl [m], tl [rad] (world frame); rng the
-    filter's Generator, whose (N, 4) standard normals ε are drawn here in ``rng.standard_normal(out=ε)``'s order
-    (see :func:`_bf_move`); ratio: True = p(Z|X)p(X|X′)/q(X), False = N(Z; H(f), S); fxy, dxy (2, N) and
-    fb (N,) = atan2(dxy[1], dxy[0]) from :func:`_motion_offsets` at X. Writes out (N, 4) (must not
-    alias X; its v folded to ≥ 0 as in :func:`_bf_move`, which leaves every weight unchanged: they depend on
+    zs (M, 2), Rs (M, 2, 2) (validated SPD); the laser pose xl, yl [m], tl [rad] (world frame); the (N, 4)
+    standard normals ε: ``eps``, or drawn here from ``rng`` when it is not None (see :func:`_bf_move`); ratio:
+    True = p(Z|X)p(X|X′)/q(X), False = N(Z; H(f), S); fxy, dxy (2, N) and fb (N,) = atan2(dxy[1], dxy[0])
+    from :func:`_motion_offsets` at X. Writes out (N, 4) (must not alias X; its v folded to ≥ 0 as in
+    :func:`_bf_move`, which leaves every weight unchanged: they depend on
     the position only) and adds to logw (N,): the predictive weight, or, for ratio, log p(X|X′) − log q(X) only —
     :func:`_add_loglik` then adds log p(Z|X) at the drawn particles, whose offsets from the laser this
     kernel writes into dxy.
@@ -176,10 +176,16 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, rng, ratio, fxy, dxy, fb, ou
         l10 = p01 / l00
         l11sq = max(p11 - l10 * l10, _TINY_VAR)
         l11 = math.sqrt(l11sq)
-        e0 = rng.standard_normal()
-        e1 = rng.standard_normal()
-        e2 = rng.standard_normal()
-        e3 = rng.standard_normal()
+        if rng is None:
+            e0 = eps[i, 0]
+            e1 = eps[i, 1]
+            e2 = eps[i, 2]
+            e3 = eps[i, 3]
+        else:
+            e0 = rng.standard_normal()
+            e1 = rng.standard_normal()
+            e2 = rng.standard_normal()
+            e3 = rng.standard_normal()
         nx = mx + l00 * e0
         ny = my + l10 * e0 + l11 * e1
         out[i, 0] = nx
@@ -204,26 +210,34 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, rng, ratio, fxy, dxy, fb, ou
         logw[i] += lratio - half_log_q
 
 
-def _bf_move(X, dt, q2, xl, yl, rng, out, dxy):  # noqa: ANN001 - numba kernel
+def _bf_move(X, dt, q2, xl, yl, eps, rng, out, dxy):  # noqa: ANN001 - numba kernel
     """Bootstrap move: out = f(X) + √(q2·dt)·ε, a draw from the motion prior (Eq. 10), heading wrapped,
     v folded to ≥ 0 ((v, φ) → (−v, φ + π) for v < 0, the same motion).
 
-    X (N, 4) at t−1; dt [s]; q2 (4,) process variances per second; the laser position xl, yl [m]; rng the
-    filter's ``numpy.random.Generator``: ε (N, 4) are its standard normals, drawn here particle by particle in
-    the order ``rng.standard_normal(out=ε)`` fills an (N, 4) array (numba's ``Generator.standard_normal`` runs
-    numpy's ziggurat on the same bit generator: the same numbers, and the Generator's state afterwards the
-    same; the (N, 4) block is then never written to memory and read back). Writes out (N, 4) and dxy (2, N) =
-    out's position − the laser's [m] (for :func:`_add_loglik`).
+    X (N, 4) at t−1; dt [s]; q2 (4,) process variances per second; the laser position xl, yl [m]; ε the
+    standard normals: ``eps`` (N, 4) drawn by the caller, or, when ``rng`` (the filter's
+    ``numpy.random.Generator``) is given instead of None, drawn here particle by particle in the order
+    ``rng.standard_normal(out=eps)`` fills an (N, 4) array (numba's ``Generator.standard_normal`` runs numpy's
+    ziggurat on the same bit generator: the same numbers, the same state afterwards; the block is then never
+    written and read back, but passing a Generator costs ≈ 20-60 µs a call, so it pays for large N only). numba
+    compiles the two forms apart (a None argument prunes its branch). Writes out (N, 4) and dxy (2, N) = out's
+    position − the laser's [m] (for :func:`_add_loglik`).
     """
     s0 = math.sqrt(q2[0] * dt)
     s1 = math.sqrt(q2[1] * dt)
     s2 = math.sqrt(q2[2] * dt)
     s3 = math.sqrt(q2[3] * dt)
     for i in range(X.shape[0]):
-        e0 = rng.standard_normal()
-        e1 = rng.standard_normal()
-        e2 = rng.standard_normal()
-        e3 = rng.standard_normal()
+        if rng is None:
+            e0 = eps[i, 0]
+            e1 = eps[i, 1]
+            e2 = eps[i, 2]
+            e3 = eps[i, 3]
+        else:
+            e0 = rng.standard_normal()
+            e1 = rng.standard_normal()
+            e2 = rng.standard_normal()
+            e3 = rng.standard_normal()
         v = X[i, 2]
         phi = X[i, 3]
         vdt = v * dt
