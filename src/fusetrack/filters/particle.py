@@ -87,6 +87,11 @@ _NO_UNIFORMS = np.zeros((0, 2))  # "no diversity step" for the resampling kernel
 #: From this many particles on, the weights' exp runs as numpy's vectorised ufunc (≈ 2x faster a
 #: particle than a compiled scalar loop, but ≈ 2 µs of call overhead).
 _NUMPY_EXP_MIN_N = 1024
+#: From this many particles on, the move kernels draw their (N, 4) standard normals from the Generator themselves
+#: (the same numbers; the block is not written and read back, and numba's ziggurat is ≈ 15 % faster than
+#: numpy's call), below it numpy fills the block: handing a Generator to numba costs ≈ 20-60 µs a call, which
+#: the saving (≈ 10-15 ns a particle) repays from a few thousand particles on.
+_KERNEL_NORMALS_MIN_N = 8192
 
 
 @functools.cache
@@ -233,7 +238,7 @@ class ParticleFilter(PersonFilter):
         self._ratio = config.weight_form == "ratio"
         self._sigma_b = float(config.sigma_b)
         self._cnorm = math.log(math.sqrt(2.0 * math.pi) * self._sigma_b)  # log(√(2π)σ_B) of Eq. 17
-        self._eps = np.empty((self.n, 4))  # standard normals of one move
+        self._eps = np.empty((self.n, 4))  # the standard normals of one move (below _KERNEL_NORMALS_MIN_N)
         self._w = np.empty(self.n)  # normalised weights
         self._idx = np.empty(self.n, dtype=np.int64)  # resampling indices
         self._r = np.empty(self.n if config.resampling == "stratified" else 1)  # resampling uniforms
@@ -307,22 +312,23 @@ class ParticleFilter(PersonFilter):
         sym = False  # R's off-diagonal as models.gaussian_logpdf_2d takes it (the FPF symmetrises it)
         q0, q1 = self._q2[0] * dt, self._q2[1] * dt  # [m²] Σ_P(dt) of the position
         if dt > 0.0:
-            eps = self._eps
-            self.rng.standard_normal(out=eps)
             out = np.empty((self.n, 4))
+            eps, draw = self._eps, self.rng if self.n >= _KERNEL_NORMALS_MIN_N else None
+            if draw is None:
+                self.rng.standard_normal(out=eps)
             if self.proposal == "optimal" and m > 0:
                 kern.motion_offsets(X, dt, xl, yl, self._fxy, dxy)
                 # the innovation test on f(X′) + Σ_P before the move (the FPF's proposal needs f(X′) anyway)
                 if self._lost(kern.gate(self._fxy[0], self._fxy[1], self._w, q0, q1, q0, q1, prep.kinds, prep.z,
-                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
+                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt, skips_move=draw is not None):
                     return
-                np.arctan2(dxy[1], dxy[0], out=bearing)  # numpy's is vectorised, ~10x numba's scalar atan2
-                kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, eps, self._ratio,
+                np.arctan2(dxy[1], dxy[0], out=bearing)  # the bearings of f(X′), for the linearisation
+                kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, eps, draw, self._ratio,
                               self._fxy, dxy, bearing, out, logw)
                 weigh = self._ratio  # the predictive weight is complete without it
                 sym = True
             else:  # the bootstrap filter, or no measurement: the motion prior is the proposal
-                kern.bf_move(X, dt, self._q2, xl, yl, eps, out, dxy)
+                kern.bf_move(X, dt, self._q2, xl, yl, eps, draw, out, dxy)
                 # the moved particles are draws of f(X′) + noise: their moments hold Σ_P already
                 if m > 0 and self._lost(kern.gate(out[:, 0], out[:, 1], self._w, 0.0, 0.0, q0, q1, prep.kinds,
                                                   prep.z, prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
@@ -334,15 +340,16 @@ class ParticleFilter(PersonFilter):
                 return
             np.subtract(X[:, 0], xl, out=dxy[0])
             np.subtract(X[:, 1], yl, out=dxy[1])
-        if weigh:
-            np.arctan2(dxy[1], dxy[0], out=bearing)
-            kern.add_loglik(X, dxy, bearing, prep.kinds, prep.z, prep.R, tl, sym, logw)
-        d = _NO_COLOUR if colour is None else self._colour_distances(colour, X)
+        top = -math.inf
+        if weigh:  # the likelihood kernel also finds the largest log weight (NaN → −inf)
+            top = kern.add_loglik(X, dxy, prep.kinds, prep.z, prep.R, tl, sym, logw)
         self.particles = X
         w = self._w
-        top, bad = kern.colour_top(logw, d, self._sigma_b, self._cnorm)
-        if bad:
-            self._warn(f"colour evidence: {bad} non-finite Bhattacharyya distances taken as 1 (no match)")
+        if colour is not None or not weigh:  # the colour term, or the max of the predictive weights
+            d = _NO_COLOUR if colour is None else self._colour_distances(colour, X)
+            top, bad = kern.colour_top(logw, d, self._sigma_b, self._cnorm)
+            if bad:
+                self._warn(f"colour evidence: {bad} non-finite Bhattacharyya distances taken as 1 (no match)")
         if top > -math.inf and top != math.inf:
             s = 0.0
             if self.n >= _NUMPY_EXP_MIN_N:
@@ -359,15 +366,21 @@ class ParticleFilter(PersonFilter):
             self._resample(n_eff, w)
 
     def _lost(self, gate: tuple[float, float, float], prep: models.PreparedMeasurements, xl: float, yl: float,
-              tl: float, dt: float) -> bool:
+              tl: float, dt: float, skips_move: bool = False) -> bool:
         """Book the innovation test ``gate`` = (min d², proposal var_x, var_y) of :func:`_gate`; after
-        ``recovery_misses`` failed updates in a row re-initialise on the measurements and return True."""
+        ``recovery_misses`` failed updates in a row re-initialise on the measurements and return True.
+
+        ``skips_move``: the test runs before the move (the FPF), which draws the move's (N, 4) normals itself; a
+        recovery skips the move, so those normals are drawn (and dropped) first, keeping the Generator's stream
+        what it is when the normals are drawn up front (a seed gives the same run either way)."""
         d2, pvx, pvy = gate
         if dt > 0.0:
             self._spread_floor = max(math.sqrt(0.5 * (pvx + pvy)), _MIN_SPREAD)
         self._misses = self._misses + 1 if d2 > self._gate_d2 else 0
         if not (self.config.recovery and self._misses >= self.config.recovery_misses):
             return False
+        if skips_move:
+            self.rng.standard_normal(out=self._eps)
         self._recover(prep, np.array([xl, yl, tl]), dt,
                       f"lost the target: {self._misses} updates in a row outside the "
                       f"{self.config.recovery_gate_probability:.1%} innovation gate (d² = {d2:.0f})")

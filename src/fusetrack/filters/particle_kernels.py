@@ -63,14 +63,15 @@ def _motion_offsets(X, dt, xl, yl, fxy, dxy):  # noqa: ANN001 - numba kernel
         dxy[1, i] = fy - yl
 
 
-def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, ratio, fxy, dxy, fb, out, logw):  # noqa: ANN001 - numba kernel
+def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, fb, out, logw):  # noqa: ANN001 - numba kernel
     """Draw every particle from the linearised optimal proposal and add its log weight increment.
 
     X (N, 4) at t−1; dt [s]; q2 (4,) process variances per second (Σ_P(dt) = diag(q2)·dt); kinds (M,),
-    zs (M, 2), Rs (M, 2, 2) (validated SPD); the laser pose xl, yl [m], tl [rad] (world frame); eps (N, 4)
-    standard normals; ratio: True = p(Z|X)p(X|X′)/q(X), False = N(Z; H(f), S); fxy, dxy (2, N) and
-    fb (N,) = atan2(dxy[1], dxy[0]) from :func:`_motion_offsets` at X. Writes out (N, 4) (must not
-    alias X; its v folded to ≥ 0 as in :func:`_bf_move`, which leaves every weight unchanged: they depend on
+    zs (M, 2), Rs (M, 2, 2) (validated SPD); the laser pose xl, yl [m], tl [rad] (world frame); the (N, 4)
+    standard normals ε: ``eps``, or drawn here from ``rng`` when it is not None (see :func:`_bf_move`); ratio:
+    True = p(Z|X)p(X|X′)/q(X), False = N(Z; H(f), S); fxy, dxy (2, N) and fb (N,) = atan2(dxy[1], dxy[0])
+    from :func:`_motion_offsets` at X. Writes out (N, 4) (must not alias X; its v folded to ≥ 0 as in
+    :func:`_bf_move`, which leaves every weight unchanged: they depend on
     the position only) and adds to logw (N,): the predictive weight, or, for ratio, log p(X|X′) − log q(X) only —
     :func:`_add_loglik` then adds log p(Z|X) at the drawn particles, whose offsets from the laser this
     kernel writes into dxy.
@@ -175,14 +176,22 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, ratio, fxy, dxy, fb, ou
         l10 = p01 / l00
         l11sq = max(p11 - l10 * l10, _TINY_VAR)
         l11 = math.sqrt(l11sq)
-        e0 = eps[i, 0]
-        e1 = eps[i, 1]
+        if rng is None:
+            e0 = eps[i, 0]
+            e1 = eps[i, 1]
+            e2 = eps[i, 2]
+            e3 = eps[i, 3]
+        else:
+            e0 = rng.standard_normal()
+            e1 = rng.standard_normal()
+            e2 = rng.standard_normal()
+            e3 = rng.standard_normal()
         nx = mx + l00 * e0
         ny = my + l10 * e0 + l11 * e1
         out[i, 0] = nx
         out[i, 1] = ny
-        nv = v + sv * eps[i, 2]
-        nphi = phi + sp * eps[i, 3]
+        nv = v + sv * e2
+        nphi = phi + sp * e3
         if nv < 0.0:  # fold: f(x, y, v, φ) = f(x, y, −v, φ + π); keep v ≥ 0 (one mode, not two mirrored)
             nv = -nv
             nphi += math.pi
@@ -201,28 +210,43 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, ratio, fxy, dxy, fb, ou
         logw[i] += lratio - half_log_q
 
 
-def _bf_move(X, dt, q2, xl, yl, eps, out, dxy):  # noqa: ANN001 - numba kernel
-    """Bootstrap move: out = f(X) + √(q2·dt)·eps, a draw from the motion prior (Eq. 10), heading wrapped,
+def _bf_move(X, dt, q2, xl, yl, eps, rng, out, dxy):  # noqa: ANN001 - numba kernel
+    """Bootstrap move: out = f(X) + √(q2·dt)·ε, a draw from the motion prior (Eq. 10), heading wrapped,
     v folded to ≥ 0 ((v, φ) → (−v, φ + π) for v < 0, the same motion).
 
-    X (N, 4) at t−1; dt [s]; q2 (4,) process variances per second; the laser position xl, yl [m]; eps
-    (N, 4) standard normals. Writes out (N, 4) and dxy (2, N) = out's position − the laser's [m] (for
-    :func:`_add_loglik`, through numpy's vectorised ``arctan2``).
+    X (N, 4) at t−1; dt [s]; q2 (4,) process variances per second; the laser position xl, yl [m]; ε the
+    standard normals: ``eps`` (N, 4) drawn by the caller, or, when ``rng`` (the filter's
+    ``numpy.random.Generator``) is given instead of None, drawn here particle by particle in the order
+    ``rng.standard_normal(out=eps)`` fills an (N, 4) array (numba's ``Generator.standard_normal`` runs numpy's
+    ziggurat on the same bit generator: the same numbers, the same state afterwards; the block is then never
+    written and read back, but passing a Generator costs ≈ 20-60 µs a call, so it pays for large N only). numba
+    compiles the two forms apart (a None argument prunes its branch). Writes out (N, 4) and dxy (2, N) = out's
+    position − the laser's [m] (for :func:`_add_loglik`).
     """
     s0 = math.sqrt(q2[0] * dt)
     s1 = math.sqrt(q2[1] * dt)
     s2 = math.sqrt(q2[2] * dt)
     s3 = math.sqrt(q2[3] * dt)
     for i in range(X.shape[0]):
+        if rng is None:
+            e0 = eps[i, 0]
+            e1 = eps[i, 1]
+            e2 = eps[i, 2]
+            e3 = eps[i, 3]
+        else:
+            e0 = rng.standard_normal()
+            e1 = rng.standard_normal()
+            e2 = rng.standard_normal()
+            e3 = rng.standard_normal()
         v = X[i, 2]
         phi = X[i, 3]
         vdt = v * dt
-        nx = X[i, 0] + vdt * math.cos(phi) + s0 * eps[i, 0]
-        ny = X[i, 1] + vdt * math.sin(phi) + s1 * eps[i, 1]
+        nx = X[i, 0] + vdt * math.cos(phi) + s0 * e0
+        ny = X[i, 1] + vdt * math.sin(phi) + s1 * e1
         out[i, 0] = nx
         out[i, 1] = ny
-        nv = v + s2 * eps[i, 2]
-        nphi = phi + s3 * eps[i, 3]
+        nv = v + s2 * e2
+        nphi = phi + s3 * e3
         if nv < 0.0:  # fold (see _fpf_move)
             nv = -nv
             nphi += math.pi
@@ -322,18 +346,28 @@ def _gate(px, py, w, c0, c1, q0, q1, kinds, zs, Rs, xl, yl, tl):  # noqa: ANN001
     return best, p00, p11
 
 
-def _add_loglik(P, dxy, bearing, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba kernel
+def _add_loglik(P, dxy, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba kernel
     """logw (N,) += log p(Z | P) = Σ_j log N(z_j; H_j(P), R_j) (Eq. 1, 11), as
-    :func:`models.measurement_log_likelihood` computes it, in one pass.
+    :func:`models.measurement_log_likelihood` computes it, in one pass; returns the largest log weight
+    (a NaN log weight becomes −inf, as in :func:`_colour_top`, so that without colour evidence that pass is
+    not needed).
 
-    P (N, 4) states; dxy (2, N) their position − the laser's [m]; bearing (N,) = atan2(dxy[1], dxy[0])
-    [rad] (world frame); kinds (M,), zs (M, 2), Rs (M, 2, 2); tl [rad] the laser heading. sym: the
+    P (N, 4) states; dxy (2, N) their position − the laser's [m] (the bearing atan2(dxy[1], dxy[0]) is
+    computed here: the same libm ``atan2`` numpy's ``arctan2`` calls on this x86-64 build, bit for bit, and a
+    pass over N fewer); kinds (M,), zs (M, 2), Rs (M, 2, 2); tl [rad] the laser heading. sym: the
     off-diagonal of R is ½(R01 + R10) (the FPF's convention) rather than R01
     (:func:`models.gaussian_logpdf_2d`'s); the two agree on a symmetric R.
     """
     m = kinds.shape[0]
+    top = -np.inf
     if m == 0:
-        return
+        for i in range(logw.shape[0]):
+            lw = logw[i]
+            if lw != lw:
+                logw[i] = -np.inf
+            elif lw > top:
+                top = lw
+        return top
     rb = False
     ia = np.empty(m)
     ib = np.empty(m)
@@ -356,7 +390,7 @@ def _add_loglik(P, dxy, bearing, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 
             dx = dxy[0, i]
             dy = dxy[1, i]
             nr = math.sqrt(dx * dx + dy * dy)
-            nb = bearing[i] - tl
+            nb = math.atan2(dy, dx) - tl
         quad = 0.0
         for j in range(m):
             if kinds[j] == 0:
@@ -366,7 +400,13 @@ def _add_loglik(P, dxy, bearing, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 
                 d0 = zs[j, 0] - P[i, 0]
                 d1 = zs[j, 1] - P[i, 1]
             quad += ic[j] * d0 * d0 - 2.0 * ib[j] * d0 * d1 + ia[j] * d1 * d1
-        logw[i] += const - 0.5 * quad
+        lw = logw[i] + (const - 0.5 * quad)
+        if lw != lw:
+            lw = -np.inf
+        elif lw > top:
+            top = lw
+        logw[i] = lw
+    return top
 
 
 def _colour_top(logw, d, sigma_b, cnorm):  # noqa: ANN001 - numba kernel
