@@ -30,6 +30,7 @@ missing piece disables the camera with one warning (``stats["camera"]["status"]`
 
 from __future__ import annotations
 
+import time
 import warnings
 from collections import deque
 from collections.abc import Iterator
@@ -251,6 +252,7 @@ class _CameraState:
     pending: deque = field(default_factory=deque)
     laser_frame: str = "laser"  # the scans' frame
     edges: dict = field(default_factory=dict)  # child → (parent, T) of /tf_static and the first second of /tf
+    seconds: dict = field(default_factory=lambda: {"vision": 0.0})  # stats["seconds"] (run_pipeline's doc)
 
 
 class _MonotonicScans(Reader):
@@ -387,8 +389,10 @@ def run_pipeline(
     previous one or repeating it) with ``skip_reason``; ``run`` the :class:`~fusetrack.laser.frontend.FrontEndRun`
     (its ``front_end`` has the trajectory and the map); with a camera, ``camera``: ``frames``, ``used_frames``,
     ``skipped_frames`` (corrupt, wrong size, or before the last step) with ``skip_reason``, ``dropped_frames``,
-    ``reference`` and ``status``. ``stages``: a :class:`fusetrack.config.FusetrackConfig` whose scan-matching,
-    motion and leg sections the laser front end uses (``map_config`` and ``detector_config`` are given apart).
+    ``reference`` and ``status``, and ``seconds``: ``{"vision": s}``, the time [s] of the camera frames given
+    to the tracker from their decoding to their colour evidence (for a consumer's timing). ``stages``: a
+    :class:`fusetrack.config.FusetrackConfig` whose scan-matching, motion and leg sections the laser front end
+    uses (``map_config`` and ``detector_config`` are given apart).
     """
     from fusetrack.laser.frontend import run_laser_frontend
 
@@ -402,7 +406,8 @@ def run_pipeline(
                      "used_frames": 0, "skipped_frames": 0, "dropped_frames": 0, "reference": None,
                      "status": "waiting for the target"}
         stats["camera"] = cam_stats
-        cam = _CameraState(camera, cam_stats, info=camera.camera_info, reference=camera.reference)
+        cam = _CameraState(camera, cam_stats, info=camera.camera_info, reference=camera.reference,
+                           seconds=stats.setdefault("seconds", {"vision": 0.0}))
         source = _CameraTee(checked, scan_topic, cam)
     sections = {}
     if stages is not None:
@@ -500,6 +505,7 @@ def _camera_step(
 
     if cam.disabled or not _camera_ready(cam, frame, front_end):
         return None
+    t0 = time.perf_counter()
     try:
         pixels = frame.image.decode().pixels if isinstance(frame.image, CompressedImage) else frame.image.pixels
         if pixels.ndim == 2:
@@ -547,6 +553,7 @@ def _camera_step(
     except InputError as exc:
         _skip_frame(cam, frame, str(exc))
         return None
+    cam.seconds["vision"] += time.perf_counter() - t0
     cam.stats["used_frames"] += 1
     tracks = tracker.step(frame.stamp_ns, laser_pose, dets, colour, reporting=[CAMERA])
     return dets, tracks

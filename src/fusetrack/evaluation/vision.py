@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusetrack.errors import InputError
-from fusetrack.experiments.laser_tracking import MATCH_RADIUS_M
+from fusetrack.evaluation.simulated import MATCH_RADIUS_M
 from fusetrack.geometry.se2 import Pose2D
 from fusetrack.sim.config import SimConfig
 from fusetrack.sim.mount import camera_mount, laser_mount_pose2d, world_T_camera_optical
@@ -161,7 +161,7 @@ class _Tally:
 
 
 def _reference_of(reader: SimulationReader, person_id: int) -> NDArray[np.float64]:
-    from fusetrack.experiments.fused_tracking import given_reference
+    from fusetrack.evaluation.simulated import given_reference
 
     return given_reference(reader, person_id)
 

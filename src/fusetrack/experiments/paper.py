@@ -40,14 +40,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from fusetrack.evaluation.simulated import WARMUP_S, SimulatedTruth, TrackerGroup, run_scored, score_target_track
 from fusetrack.experiments.filters_eval import PAPER
-from fusetrack.experiments.laser_tracking import WARMUP_S, score_target_track
 from fusetrack.filters.base import CAMERA, LASER
-from fusetrack.geometry.se2 import Pose2D
-from fusetrack.pipeline import FILTER_SENSORS, tracker_sensors
-from fusetrack.tracking.tracker import CONFIRMED, Tracker, TrackerConfig
+from fusetrack.pipeline import FILTER_SENSORS
+from fusetrack.tracking.tracker import Tracker, TrackerConfig
 
 PARTICLE_FILTERS = ("LPF", "VPF", "FPF", "BF")
 GAUSSIAN_FILTERS = ("EKF", "CI")
@@ -60,70 +58,6 @@ VPF_NOT_MUCH_WORSE = 1.35  # "VPF is not much worse than LPF": VPF/LPF at most t
 EKF_ABOUT_EQUAL = 0.10  # "FPF ≈ EKF at N = 50": within 10 %
 FIG8_LIMIT_M = 0.12
 FIG9_LIMIT_M = 0.08
-
-
-class TrackerGroup:
-    """Several trackers fed the same pipeline steps (one pass of the front ends for all the filters).
-
-    The pipeline sees the first member as *the* tracker (its target decides when a shoe model is learned);
-    ``step`` steps every member and returns the first's tracks. ``config.use_colour`` is True if any member
-    uses colour, so the pipeline computes the colour evidence; a colour-blind member ignores it.
-    """
-
-    sensors = (LASER, CAMERA)  # the group takes every step; each member only those of its filter's sensors
-
-    def __init__(self, members: list[Tracker], swap: str | None = None, truth_xy: Any = None) -> None:
-        if not members:
-            raise ValueError("a tracker group needs at least one tracker")
-        self.members = members
-        #: ``swap`` (a sensor name): that stage's detections are replaced by one true measurement per step, the
-        #: target at ``truth_xy(stamp_ns)`` (W ≈ O, [m]) with the sensor's nominal Σ_Z: the stage made perfect.
-        self.swap, self._truth_xy = swap, truth_xy
-        self._sensors = [tracker_sensors(m) for m in members]
-        self.seconds = [0.0] * len(members)
-        self.last: list[list] = [[] for _ in members]  # each member's tracks after the last step
-        self.config = members[0].config.model_copy(update={"use_colour": any(m.config.use_colour for m in members)})
-
-    @property
-    def target_reference(self) -> NDArray[np.float64] | None:
-        return self.members[0].target_reference
-
-    @target_reference.setter
-    def target_reference(self, value: NDArray[np.float64] | None) -> None:
-        for m in self.members:
-            if m.target_reference is None:
-                m.target_reference = value
-
-    def target(self):  # noqa: ANN201 - Track | None
-        return self.members[0].target()
-
-    def step(self, *args: Any, reporting: list[str] | None = None, **kwargs: Any) -> list:
-        if self.swap is not None and reporting is not None and self.swap in reporting:
-            args = (args[0], args[1], self._swapped(int(args[0]), args[1], args[2]), *args[3:])
-        out = None
-        for k, m in enumerate(self.members):
-            if reporting is not None and not set(reporting) & set(self._sensors[k]):
-                out = self.last[k] if out is None else out
-                continue
-            kwargs["reporting"] = reporting
-            t0 = time.perf_counter()
-            tracks = m.step(*args, **kwargs)
-            self.seconds[k] += time.perf_counter() - t0
-            self.last[k] = tracks
-            out = tracks if out is None else out
-        return out  # type: ignore[return-value]
-
-
-    def _swapped(self, stamp_ns: int, pose: Pose2D, detections: list) -> list:
-        from fusetrack.filters.base import RangeBearing
-        from fusetrack.types import Detection
-
-        x, y = pose.inverse().transform_points(np.asarray(self._truth_xy(stamp_ns), dtype=np.float64)[None])[0]
-        cov = self.members[0].filter_config.measurement_covariance(self.swap)
-        z = np.array([math.hypot(x, y), math.atan2(y, x)])
-        true = Detection(self.swap, RangeBearing(self.swap, z, cov, stamp_ns),
-                         colour_distance=0.0 if self.swap == CAMERA else None)
-        return [d for d in detections if d.sensor != self.swap] + [true]
 
 
 @dataclass(frozen=True)
@@ -140,21 +74,11 @@ class Member:
         return f"{self.filter_name}{n}" + ("" if self.use_colour else "-blind")
 
 
-def _truth_in_w(scenario: str, seed: int, duration_s: float, config: Any) -> tuple[dict[int, int], NDArray, Any]:
-    from fusetrack.sim.truth import simulate_truth
-
-    truth = simulate_truth(scenario, seed, duration_s, dt_s=1.0 / config.laser.rate_hz, config=config)
-    world = Pose2D.from_array(truth.laser_pose[0]).inverse()  # W: the true first laser pose
-    ids = [truth.target_id] + sorted(p for p in truth.people if p != truth.target_id)
-    people = np.stack([world.transform_points(truth.people[p][:, :2]) for p in ids], axis=1)  # (T, P, 2)
-    return {int(s): k for k, s in enumerate(truth.stamps_ns)}, people, truth
-
-
 def run_once(task: dict) -> dict:
     """One simulated run through the pipeline with a group of trackers (module doc); JSON-ready scores per
     member, and with ``keep`` the series (stamps, estimates, truth, map) of the members it names."""
-    from fusetrack.experiments.fused_tracking import shoe_reference
-    from fusetrack.pipeline import CameraSetup, run_pipeline
+    from fusetrack.evaluation.simulated import shoe_reference
+    from fusetrack.pipeline import CameraSetup
     from fusetrack.sim.config import SimConfig
     from fusetrack.sim.reader import CAMERA_INFO, IMAGE, SimulationReader
 
@@ -167,7 +91,7 @@ def run_once(task: dict) -> dict:
         from fusetrack.io import open_reader
 
         reader = open_reader(task["bag"])
-    index, people, truth = _truth_in_w(scenario, seed, duration_s, sim.config)
+    truth = SimulatedTruth.simulate(scenario, seed, duration_s, sim.config)
     reference = shoe_reference(sim.run.scenario.target.shoe_color, sim.config)
     trackers = []
     for k, m in enumerate(members):
@@ -176,43 +100,25 @@ def run_once(task: dict) -> dict:
         trackers.append(Tracker(TrackerConfig(use_colour=colour), m.filter_name, m.n_particles or 100,
                                 # member 0 draws as fusetrack track --seed SEED does (the same run, the same track)
                                 np.random.default_rng(seed + 1000 * k), target_reference=reference if colour else None))
-    truth_t = truth.stamps_ns.astype(np.float64)
-
-    def target_at(t_ns: int) -> NDArray[np.float64]:
-        return np.array([np.interp(t_ns, truth_t, people[:, 0, c]) for c in (0, 1)])
-
-    group = TrackerGroup(trackers, swap=task.get("swap"), truth_xy=target_at)
+    group = TrackerGroup(trackers, swap=task.get("swap"), truth_xy=truth.target_at)
     laser_T_camera = task.get("laser_T_camera")
     if laser_T_camera is not None:
         from fusetrack.geometry.transform3d import Transform3D
 
         laser_T_camera = Transform3D.from_matrix(np.asarray(laser_T_camera))
     camera = CameraSetup(IMAGE, CAMERA_INFO, laser_T_camera=laser_T_camera, reference=reference)
-    stamps: list[int] = []
-    truths: list[NDArray] = []
-    estimates: list[list[NDArray]] = [[] for _ in members]
     stats: dict = {}
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for step in run_pipeline(reader, group, "/scan", "/odom", camera=camera, detector="paper", stats=stats):
-            if step.kind != "laser" or step.stamp_ns not in index:
-                continue
-            stamps.append(step.stamp_ns)
-            truths.append(people[index[step.stamp_ns]])
-            for k in range(len(trackers)):
-                est = np.full(2, np.nan)
-                for tr in group.last[k]:
-                    if tr.is_target and tr.state == CONFIRMED:
-                        est = step.world_from_tracking.transform_points(tr.position[None])[0]
-                        break
-                estimates[k].append(est)
+        scorer = run_scored(reader, group, truth, camera=camera, stats=stats)
+    stamps, truths, estimates = scorer.stamps, scorer.truths, scorer.estimates
     wall = time.perf_counter() - t0
     reader.close()
     out: dict[str, Any] = {"scenario": scenario, "seed": seed, "duration_s": duration_s, "wall_s": round(wall, 2),
                            "members": {}, "camera": {k: v for k, v in (stats.get("camera") or {}).items()
                                                      if k != "learned_reference"}}
-    n_people = people.shape[1]
+    n_people = truth.people.shape[1]
     for k, m in enumerate(members):
         _, est, tru, err, scores = score_target_track(stamps, estimates[k], truths, n_people, truth.stamps_ns[0],
                                                       WARMUP_S)
