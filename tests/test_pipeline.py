@@ -301,3 +301,19 @@ def test_fusetrack_track_on_the_bag_gives_the_in_memory_experiments_target_track
     # resampling: measured max 1.6 cm against the track's 6 cm error.
     assert np.median(diff) < 1e-3 and diff.max() < 0.03
     assert in_memory["steps_on_other"] == 0
+
+
+def test_every_camera_frame_of_the_bag_is_counted_and_none_waits_for_its_info(sim_bag: Path, fused: Path) -> None:
+    """The simulator, like a camera driver, writes each image just before its CameraInfo: the first frame waits
+    for its info instead of being dropped uncounted (before: 1 frame lost per run, in no count), and every frame of
+    the bag is in one count of ``summary.json`` (before: 9 of 375 in none)."""
+    from fusetrack.io.select import open_reader
+
+    camera = json.loads((fused / "summary.json").read_text())["camera"]
+    with open_reader(sim_bag) as reader:
+        images = sum(1 for _ in reader.messages([camera["image_topic"]]))
+    assert camera["frames"] == images > 0
+    assert camera.get("frames_before_camera_info", 0) == 0
+    accounted = ("used_frames", "skipped_frames", "dropped_frames", "frames_before_shoe_model",
+                 "frames_after_last_scan")
+    assert sum(camera.get(key, 0) for key in accounted) == camera["frames"], camera

@@ -328,6 +328,11 @@ class _CameraTee(Reader):
         for msg in self._inner.messages(wanted + [t for t in extra if t not in own]):
             if msg.topic == cam.setup.info_topic and msg.topic not in own:
                 info = msg.data
+                # A camera driver publishes each image and its CameraInfo together, in either order: frames that
+                # came just before their info wait for it here instead of being dropped.
+                for waiting in cam.pending:
+                    if waiting.info is None:
+                        waiting.info = info
                 continue
             if msg.topic == cam.setup.image_topic and msg.topic not in own:
                 self._set_aside(msg, info)
@@ -389,6 +394,8 @@ def run_pipeline(
     previous one or repeating it) with ``skip_reason``; ``run`` the :class:`~fusetrack.laser.frontend.FrontEndRun`
     (its ``front_end`` has the trajectory and the map); with a camera, ``camera``: ``frames``, ``used_frames``,
     ``skipped_frames`` (corrupt, wrong size, or before the last step) with ``skip_reason``, ``dropped_frames``,
+    and when they occur ``frames_before_camera_info``, ``frames_before_shoe_model`` (``--target-shoes auto``
+    before the target's shoes are learned) and ``frames_after_last_scan``,
     ``reference`` and ``status``, and ``seconds``: ``{"vision": s}``, the time [s] of the camera frames given
     to the tracker from their decoding to their colour evidence (for a consumer's timing). ``stages``: a
     :class:`fusetrack.config.FusetrackConfig` whose scan-matching, motion and leg sections the laser front end
@@ -454,6 +461,13 @@ def run_pipeline(
             index, record_ns = checked.origin(step.scan)
             yield PipelineStep("laser", index, step.stamp_ns, record_ns, step, step.detections, tracks,
                                step.tracking_pose, world, tracker.config)
+    if cam is not None and cam.pending:  # no laser step after them: no pose to put them at
+        cam.stats["frames_after_last_scan"] = len(cam.pending)
+        cam.pending.clear()
+
+
+def _count(cam: _CameraState, key: str) -> None:
+    cam.stats[key] = cam.stats.get(key, 0) + 1
 
 
 def _skip_frame(cam: _CameraState, frame: _Frame, why: str) -> None:
@@ -477,6 +491,8 @@ def _camera_ready(cam: _CameraState, frame: _Frame, front_end: object) -> bool:
     if cam.info is None:
         if cam.setup.info_topic is None:
             _disable(cam, "no CameraInfo topic in the log and no --camera-info file")
+        else:
+            _count(cam, "frames_before_camera_info")
         return False
     if cam.base_T_camera is None:
         base = "base_link"
@@ -526,15 +542,30 @@ def _camera_step(
         if cam.reference is None:  # --target-shoes auto: learn the shoes once the laser has a target
             target = tracker.target()
             if target is None or target.state != CONFIRMED:
+                _count(cam, "frames_before_shoe_model")
                 return None
             ref = learn_shoes_at(pixels, world_T_camera, target.position, cam.info.K, cam.info.D)  # type: ignore[union-attr]
             if ref is None:
+                _count(cam, "frames_before_shoe_model")
                 return None
             candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
                                        cam.setup.vision_config)
             dets = candidate.push(pixels, laser_pose, frame.stamp_ns)
-            if not any(_distance_to(d, laser_pose, target.position) <= AGREE_M for d in dets):
+            agreeing = [d for d in dets if _distance_to(d, laser_pose, target.position) <= AGREE_M]
+            if not agreeing:
+                _count(cam, "frames_before_shoe_model")
                 return None  # the camera does not see the shoes where the laser has the target: not yet
+            seen = min(agreeing, key=lambda d: _distance_to(d, laser_pose, target.position)).histogram
+            if seen is not None and float(np.sum(seen)) > 0:
+                # The reference becomes the histogram of the shoe cells the detector found with the first
+                # guess, the way it will histogram these shoes in every later frame; the first guess's region
+                # (the lowest non-floor stretch) holds some floor and trouser. Measured on the simulated
+                # crossing: the target's later detections at D_B 0.37-0.40 from the first guess, above
+                # target_match (0.35), so a rerun given the file never chose a target.
+                ref = np.asarray(seen, dtype=np.float64) / float(np.sum(seen))
+                candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
+                                           cam.setup.vision_config)
+                dets = candidate.push(pixels, laser_pose, frame.stamp_ns)
             cam.reference, cam.vision = ref, candidate
             cam.stats["learned_reference"] = ref
             cam.stats["reference"] = f"learned at {frame.stamp_ns} ns from track {target.id}"
