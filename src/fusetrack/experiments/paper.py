@@ -191,22 +191,38 @@ def run_once(task: dict) -> dict:
     stamps: list[int] = []
     truths: list[NDArray] = []
     estimates: list[list[NDArray]] = [[] for _ in members]
+    # the sensors' evidence per laser step, against the truth (the Fig. 8 diagnosis, fig8_diagnosis): the nearest
+    # laser detection's distance to the person, the nearest camera detection's since the previous laser step
+    # (NaN: none), and per member whether its target track fused a laser detection
+    laser_near: list[float] = []
+    camera_near: list[float] = []
+    fused_laser: list[list[bool]] = [[] for _ in members]
+    camera_since = math.nan
     stats: dict = {}
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for step in run_pipeline(reader, group, "/scan", "/odom", camera=camera, detector="paper", stats=stats):
-            if step.kind != "laser" or step.stamp_ns not in index:
+            if step.kind == "camera":
+                camera_since = float(np.fmin(camera_since, _nearest_detection_m(step, target_at(step.stamp_ns))))
+                continue
+            if step.stamp_ns not in index:
                 continue
             stamps.append(step.stamp_ns)
             truths.append(people[index[step.stamp_ns]])
+            laser_near.append(_nearest_detection_m(step, people[index[step.stamp_ns]][0]))
+            camera_near.append(camera_since)
+            camera_since = math.nan
             for k in range(len(trackers)):
                 est = np.full(2, np.nan)
+                fused = False
                 for tr in group.last[k]:
                     if tr.is_target and tr.state == CONFIRMED:
                         est = step.world_from_tracking.transform_points(tr.position[None])[0]
+                        fused = bool(tr.detections) and LASER in tracker_sensors(trackers[k])
                         break
                 estimates[k].append(est)
+                fused_laser[k].append(fused)
     wall = time.perf_counter() - t0
     reader.close()
     out: dict[str, Any] = {"scenario": scenario, "seed": seed, "duration_s": duration_s, "wall_s": round(wall, 2),
@@ -222,12 +238,97 @@ def run_once(task: dict) -> dict:
             1e3 * group.seconds[k] / max(len(stamps), 1), 3))
         if m.key in task.get("keep", ()):
             entry["series"] = {"t_s": t_s.round(3).tolist(), "estimate": est.round(4).tolist(),
-                               "truth": tru.round(4).tolist(), "error": err.round(4).tolist()}
+                               "truth": tru.round(4).tolist(), "error": err.round(4).tolist(),
+                               "laser_near_m": np.round(laser_near, 4).tolist(),
+                               "camera_near_m": np.round(camera_near, 4).tolist(), "fused_laser": fused_laser[k]}
         out["members"][m.key] = entry
     if task.get("keep"):
         front_end = stats["run"].front_end
         out["map"] = front_end.localiser.map_points().round(3).tolist()
     return out
+
+
+def _nearest_detection_m(step: Any, xy_w: NDArray[np.float64]) -> float:
+    """Distance [m] in W from ``xy_w`` (2,) to the nearest of a pipeline step's detections; NaN without one."""
+    if not step.detections:
+        return math.nan
+    z = np.array([d.measurement.z for d in step.detections], dtype=np.float64)
+    local = np.column_stack([z[:, 0] * np.cos(z[:, 1]), z[:, 0] * np.sin(z[:, 1])])
+    world = step.world_from_tracking.transform_points(step.tracking_pose.transform_points(local))
+    return float(np.min(np.linalg.norm(world - np.asarray(xy_w, dtype=np.float64)[None, :2], axis=1)))
+
+
+#: The Fig. 8 diagnosis (fig8_diagnosis): a detection within this of the true person is of the person [m] (people
+#: are ≥ 0.5 m apart in these runs; the camera's worst measured error on the target is 0.2-0.4 m, docs/experiments.md).
+SEEN_M = 0.3
+#: ... and a step looks back this far for the sensors' detections [s] (5 laser scans: the filter's memory of them).
+LOOK_BACK_S = 0.5
+
+
+def fig8_diagnosis(series: dict, limit_m: float = FIG8_LIMIT_M) -> dict:
+    """The Fig. 8 claim "error below ``limit_m`` throughout" on one member's ``series`` (run_once ``keep``), and
+    where its peaks come from, classified against the simulator's truth.
+
+    *Throughout* is every laser step from the target's first confirmed estimate to the end of the run (no warm-up
+    cut); a step there without a confirmed target estimate counts as not below the limit. A peak step (error ≥
+    ``limit_m``, or no estimate) gets the first cause that fits, looking back ``LOOK_BACK_S``:
+    ``camera_off`` a camera detection of the person (within ``SEEN_M``) at least ``limit_m`` off; ``laser_not_fused``
+    the laser detected the person within ``limit_m`` at this step and the target track did not fuse it;
+    ``unseen`` neither sensor detected the person (within ``SEEN_M``) over the look-back; ``other``.
+    Returns the figures (metres, seconds, counts), with ``max_seen_m``: the maximum over the steps that are not
+    ``unseen``.
+    """
+    t = np.asarray(series["t_s"], dtype=np.float64)
+    err = np.asarray(series["error"], dtype=np.float64)
+    laser = np.asarray(series.get("laser_near_m", np.full(len(t), np.nan)), dtype=np.float64)
+    camera = np.asarray(series.get("camera_near_m", np.full(len(t), np.nan)), dtype=np.float64)
+    fused = np.asarray(series.get("fused_laser", np.zeros(len(t), bool)), dtype=bool)
+    have = np.flatnonzero(np.isfinite(err))
+    if not have.size:
+        return {"from_s": None, "steps": 0, "max_m": None}
+    first = int(have[0])
+    t, err, laser, camera, fused = t[first:], err[first:], laser[first:], camera[first:], fused[first:]
+    ok = np.isfinite(err)
+    peak = ~ok | (err >= limit_m)
+    causes = {"camera_off": 0, "laser_not_fused": 0, "unseen": 0, "other": 0}
+    unseen = np.zeros(len(t), bool)
+    with np.errstate(invalid="ignore"):
+        for k in range(len(t)):
+            back = (t >= t[k] - LOOK_BACK_S + 1e-9) & (t <= t[k])
+            seen_l = laser[back] < SEEN_M
+            seen_c = camera[back] < SEEN_M
+            unseen[k] = not (seen_l.any() or seen_c.any())
+            if not peak[k]:
+                continue
+            if np.any(seen_c & (camera[back] >= limit_m)):
+                causes["camera_off"] += 1
+            elif laser[k] < limit_m and not fused[k]:
+                causes["laser_not_fused"] += 1
+            elif unseen[k]:
+                causes["unseen"] += 1
+            else:
+                causes["other"] += 1
+    # the peaks as time windows (steps ≥ the limit less than LOOK_BACK_S apart are one), the largest first
+    windows: list[list[float]] = []
+    for k in np.flatnonzero(peak):
+        e = float(err[k]) if ok[k] else math.inf
+        if windows and t[k] - windows[-1][1] < LOOK_BACK_S:
+            windows[-1][1] = float(t[k])
+            windows[-1][2] = max(windows[-1][2], e)
+        else:
+            windows.append([float(t[k]), float(t[k]), e])
+    windows.sort(key=lambda w: -w[2])
+    seen = ok & ~unseen
+    return {
+        "from_s": round(float(t[0]), 2), "steps": int(len(t)), "steps_without_estimate": int(np.sum(~ok)),
+        "max_m": round(float(err[ok].max()), 4), "at_s": round(float(t[ok][np.argmax(err[ok])]), 2),
+        "mean_m": round(float(err[ok].mean()), 4),
+        "below_fraction": round(float(np.mean(ok & (err < limit_m))), 4),
+        "peak_steps": int(peak.sum()), "causes": causes,
+        "unseen_steps": int(unseen.sum()),
+        "max_seen_m": round(float(err[seen].max()), 4) if seen.any() else None,
+        "peaks": [[round(a, 2), round(b, 2), round(e, 3) if math.isfinite(e) else None] for a, b, e in windows[:5]],
+    }
 
 
 def _members(particles: tuple[int, ...]) -> list[tuple]:
@@ -336,12 +437,11 @@ def run_paper_experiment(
     cross, table_runs = results[0], results[1:]
     tables = _tables(table_runs, particles)
     fig8_member = table_runs[0]["members"][keep_fig8]
-    fig8_err = np.asarray(fig8_member["series"]["error"], dtype=np.float64)
-    fig8_t = np.asarray(fig8_member["series"]["t_s"])
-    scored = fig8_err[(fig8_t >= WARMUP_S) & np.isfinite(fig8_err)]
-    fig8 = {"scenario": scenario, "seed": seed, "filter": keep_fig8, "mean_m": fig8_member["mean_m"],
-            "max_m": fig8_member["max_m"], "coverage": fig8_member["coverage"],
-            "below_12cm_fraction": round(float(np.mean(scored < FIG8_LIMIT_M)), 4) if scored.size else None}
+    # "throughout": every laser step from the target's first confirmed estimate on (fig8_diagnosis)
+    through = fig8_diagnosis(fig8_member["series"])
+    fig8 = {"scenario": scenario, "seed": seed, "filter": keep_fig8, "mean_m": through["mean_m"],
+            "max_m": through["max_m"], "coverage": fig8_member["coverage"],
+            "below_12cm_fraction": through.get("below_fraction"), "throughout": through}
     fig9 = {"scenario": "two-rooms-crossing", "seed": CROSSING_SEED}
     for key, name in (("FPF@100", "with_colour"), ("FPF@100-blind", "colour_blind"), ("LPF@100", "laser_only")):
         m = cross["members"][key]
@@ -495,15 +595,13 @@ def _report(res: dict, particles: tuple[int, ...]) -> str:
                   f"min {c['min_m'] * 100:.2f} cm; extrinsics {cal['translation_error_m'] * 1000:.1f} mm and "
                   f"{cal['rotation_error_deg']:.2f}° from the truth |"]
     f8, f9 = res["fig8"], res["fig9"]
-    ok8 = f8["max_m"] < FIG8_LIMIT_M
-    lines += [f"| Fig. 8: FPF (N = 100) error below 12 cm throughout | {'holds' if ok8 else 'does not hold'} | "
-              f"mean {_fmt(f8['mean_m'])} m, max {_fmt(f8['max_m'])} m, {f8['below_12cm_fraction']:.1%} of the steps "
-              f"below 12 cm, coverage {f8['coverage']:.1%} |"]
+    lines += [fig8_claim_row(f8)]
     wc = f9["with_colour"]
     ok9 = wc["steps_on_other"] == 0 and (f9["beside_b_mean_m"] or 1.0) < FIG9_LIMIT_M
     lines += [f"| §5.4: with colour, error < 0.08 m beside B, and never on B | {'holds' if ok9 else 'does not hold'} | "
               f"beside B {_fmt(f9['beside_b_mean_m'])} m; steps on B: with colour {wc['steps_on_other']}, colour-blind "
               f"{f9['colour_blind']['steps_on_other']}, laser only {f9['laser_only']['steps_on_other']} |", ""]
+    lines += fig8_explained(f8)
     diag = res.get("diagnosis") or {}
     if diag:
         lines += ["## Where a claim fails, which stage causes it", "",
@@ -518,6 +616,46 @@ def _report(res: dict, particles: tuple[int, ...]) -> str:
     lines += ["Pictures: `tables.png` (Tables 1-2 against the paper), `fig8.png` (the Fig. 8 run), `fig9.png` (§5.4). "
               "Every figure is in `results.json`.", ""]
     return "\n".join(lines)
+
+
+#: What each cause of fig8_diagnosis means, for the report.
+FIG8_CAUSES = {
+    "camera_off": "a camera detection of the person ≥ 12 cm off in the last 0.5 s (the track follows it)",
+    "laser_not_fused": "the laser detected the person within 12 cm, the target track did not fuse it (gated out)",
+    "unseen": "neither sensor detected the person (within 30 cm) for 0.5 s: the track coasts on its motion model",
+    "other": "detections of the person near, fused, and still ≥ 12 cm off",
+}
+
+
+def fig8_claim_row(f8: dict) -> str:
+    """The report's row for the Fig. 8 claim (``fig8`` of results.json)."""
+    th = f8.get("throughout") or {}
+    ok8 = f8["max_m"] is not None and f8["max_m"] < FIG8_LIMIT_M and not th.get("steps_without_estimate")
+    return (f"| Fig. 8: FPF (N = 100) error below 12 cm throughout (every laser step from the first confirmed estimate "
+            f"of the target, t = {th.get('from_s')} s, to the end) | {'holds' if ok8 else 'does not hold'} | "
+            f"mean {_fmt(f8['mean_m'])} m, max {_fmt(f8['max_m'])} m at t = {th.get('at_s')} s; "
+            f"{f8['below_12cm_fraction']:.1%} of the {th.get('steps')} steps below 12 cm, "
+            f"{th.get('steps_without_estimate')} without an estimate |")
+
+
+def fig8_explained(f8: dict) -> list[str]:
+    """The report's section on where the Fig. 8 run's peaks come from (fig8_diagnosis, against the truth)."""
+    th = f8.get("throughout") or {}
+    if not th.get("steps"):
+        return []
+    lines = ["## Fig. 8: where the error peaks come from", "",
+             f"`{f8['scenario']}` seed {f8['seed']}, {f8['filter']}: {th['steps']} laser steps from the first "
+             f"confirmed estimate of the target (t = {th['from_s']} s) to the end; {th['peak_steps']} of them at or "
+             "above 12 cm (or without an estimate). Each peak step classified against the simulator's truth (the "
+             "first that fits):",
+             "", "| cause | steps |", "|---|---:|"]
+    for key, what in FIG8_CAUSES.items():
+        lines.append(f"| {what} | {th['causes'].get(key, 0)} |")
+    peaks = "; ".join(f"{a:g}-{b:g} s (max {_fmt(e)} m)" for a, b, e in th.get("peaks", []))
+    lines += ["", f"Max error {_fmt(th['max_m'])} m at t = {th['at_s']} s; without the {th['unseen_steps']} steps "
+              f"where neither sensor detected the person for 0.5 s: {_fmt(th['max_seen_m'])} m. The largest peaks: "
+              f"{peaks or 'none'}.", ""]
+    return lines
 
 
 def _plot_tables(path: Path, tables: dict, particles: tuple[int, ...]) -> None:

@@ -46,6 +46,11 @@ class VisionConfig(BaseModel):
     max_object_height_m: float = Field(0.40, gt=0)
     # A region touching the image border is cut: its contact (bottom, sides) or its height (top) is unknown.
     reject_border: bool = True
+    # Z_C is the midpoint of both shoes' contact points: with one shoe region kept (the other shoe hidden behind the
+    # near leg, or outside the image at its edge) the split region gives both points on one foot, half the feet's
+    # distance from the midpoint: measured on two-rooms seeds 0-1, 0.13 m mean error against 0.03 m for two regions
+    # (docs/experiments.md, Fig. 8). True: such an image gives no detection (the colour evidence still comes).
+    require_two_shoes: bool = True
     min_range_m: float = Field(0.2, ge=0)  # Z_C nearer than this to the laser is dropped [m]
     max_range_m: float = Field(8.0, gt=0)  # ... and farther than this [m]
     calibration_std_m: float = Field(CALIBRATION_STD_M, ge=0)  # §5.1 laser-camera calibration error [m]
@@ -219,13 +224,14 @@ class VisionFrontEnd:
         ``image``: :class:`~fusetrack.messages.Image`, :class:`~fusetrack.messages.CompressedImage` or a BGR
         array; a corrupt or empty image raises :class:`InputError`. ``laser_pose_world`` is accepted for
         symmetry with the laser front end and not needed: Z_C is in the laser frame. The stamp is the image's
-        (or ``stamp_ns``). Nothing is returned when no shoe is found or T¹, T² do not meet the floor.
+        (or ``stamp_ns``). Nothing is returned when no shoe is found, only one shoe region is kept
+        (``require_two_shoes``), or T¹, T² do not meet the floor.
         """
         del laser_pose_world
         stamp = _stamp_of(image, stamp_ns)
         det = self.detect(image)
         self.last = det
-        if det is None:
+        if det is None or (self.config.require_two_shoes and len(det.regions) < 2):
             return []
         z = self._midpoint_z(det.t1[None], det.t2[None])[0]
         if not np.all(np.isfinite(z)) or not (self.config.min_range_m <= z[0] <= self.config.max_range_m):
