@@ -222,3 +222,38 @@ def test_corrupt_or_wrong_images_raise_input_error(two_rooms: Frames, red: np.nd
     # A plain grey image is no error: no detection.
     grey = np.full((480, 640, 3), 120, np.uint8)
     assert fe.push(grey) == [] and fe.last is None
+
+
+@pytest.mark.slow  # 43 frames of the default look rendered
+def test_one_shoe_region_gives_no_detection_at_the_image_edge() -> None:
+    """The Fig. 8 run's turn at the left edge of the image (two-rooms seed 0, 40-45.7 s, the default look): the
+    target walks across the view, one shoe hidden behind the near leg or outside the image. A single kept shoe
+    region split in two puts T¹ and T² on one foot, so its midpoint is about half the feet's distance from the
+    person (measured here: median 0.18 m off in 16 frames, the Fig. 8 run's largest peak); such frames give no
+    Z_C (VisionConfig.require_two_shoes). The 13 Z_C given, from two regions, are 0.106 m off on average and
+    0.149 m at most (a shoe partly hidden at the edge, its lowest point not its heel): the bounds are 1.2× those,
+    below the one-region frames' errors that came through before."""
+    from fusetrack.experiments.fused_tracking import shoe_reference as given_reference
+
+    reader = SimulationReader("two-rooms", seed=0, duration_s=46.0)
+    cfg = reader.config
+    fe = VisionFrontEnd(reader.camera().camera_info(0), camera_mount(cfg), laser_mount_pose2d(cfg),
+                        given_reference(reader.run.scenario.target.shoe_color, cfg))
+    target = reader.run.scenario.target
+    rng = np.random.default_rng(0)
+    one_region_off, errors = [], []
+    for t in reader.camera_times[(reader.camera_times >= 40.0) & (reader.camera_times <= 45.7)][::2]:
+        laser = Pose2D.from_array(reader.run.motion.pose_at(t)[0]).compose(laser_mount_pose2d(cfg))
+        truth = laser.inverse().transform_points(target.truth(np.array([t]))[0, None, :2])[0]
+        dets = fe.push(reader.image_at(float(t), rng))
+        if fe.last is not None and len(fe.last.regions) == 1:
+            assert dets == []
+            r, phi = fe._midpoint_z(fe.last.t1[None], fe.last.t2[None])[0]
+            one_region_off.append(math.hypot(r * math.cos(phi) - truth[0], r * math.sin(phi) - truth[1]))
+        for d in dets:
+            r, phi = d.measurement.z
+            errors.append(math.hypot(r * math.cos(phi) - truth[0], r * math.sin(phi) - truth[1]))
+    one_region_off, errors = np.array(one_region_off), np.array(errors)
+    assert len(one_region_off) >= 8 and np.median(one_region_off) > 0.15
+    assert len(errors) >= 8
+    assert errors.max() < 0.18 and errors.mean() < 0.13
