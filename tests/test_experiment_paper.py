@@ -44,6 +44,14 @@ def test_fig8_and_the_crossing_meet_the_papers_figures(quick: Path) -> None:
     # Fig. 8: the FPF (N = 100) keeps the person all along, at the paper's accuracy on average (its 12 cm
     # bound on the maximum is reported as it comes out: 0.10-0.13 m on this short run, measured)
     assert res["fig8"]["coverage"] > 0.95 and res["fig8"]["mean_m"] < 0.07
+    # ... "throughout" from the first confirmed estimate, which comes within the first second (fused at once),
+    # never lost after it; the maximum over it is 0.129 m measured (bound 1.2×), and every step at or above
+    # 12 cm is given a cause (docs/experiments.md, Fig. 8)
+    th = res["fig8"]["throughout"]
+    assert th["from_s"] < 1.0 and th["steps_without_estimate"] == 0
+    assert th["max_m"] == res["fig8"]["max_m"] < 0.155
+    assert sum(th["causes"].values()) == th["peak_steps"]
+    assert "## Fig. 8: where the error peaks come from" in (quick / "report.md").read_text()
     # §5.4: with the shoe colour, never on B, and under 0.08 m while B walks beside A
     fig9 = res["fig9"]
     assert fig9["with_colour"]["steps_on_other"] == 0

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from fusetrack.experiments.paper import CROSSING_SEED, map_runs, plot_fig8, plot_fig9, run_once
+from fusetrack.experiments.paper import CROSSING_SEED, fig8_diagnosis, map_runs, plot_fig8, plot_fig9, run_once
 
 N_PARTICLES = 100  # the paper's Fig. 8 run [-]
 FIG8_FILTERS = ("FPF", "LPF", "VPF", "BF", "EKF", "CI")
@@ -86,6 +86,13 @@ def run_demo(out_dir: Path, seed: int = 1, duration_s: float = 60.0, workers: in
     cam = run.get("camera") or {}
     print(f"camera: {cam.get('used_frames', 0)} of {cam.get('frames', 0)} frames used ({cam.get('status', 'off')}); "
           f"front ends and {len(FIG8_FILTERS)} trackers in {run['wall_s']:.1f} s")
+    # the paper's claim, FPF error below 12 cm throughout: from the first confirmed estimate, its peaks' causes
+    through = fig8_diagnosis(run["members"][_key("FPF")]["series"])
+    summary["fig8_throughout"] = through
+    causes = ", ".join(f"{c} {n}" for c, n in through["causes"].items() if n)
+    print(f"Fig. 8 claim, FPF error below 12 cm from its first confirmed estimate (t = {through['from_s']} s) on: "
+          f"max {through['max_m']:.3f} m at t = {through['at_s']} s, {through['below_fraction']:.1%} of the steps "
+          f"below; its {through['peak_steps']} steps at or above 12 cm by cause: {causes or 'none'}")
     write_track_csv(out / "track.csv", run["members"][_key("FPF")])
     plot_fig8(out / "tracking.png", run, tuple(_key(f) for f in ("FPF", "BF", "EKF")))
 
