@@ -78,3 +78,14 @@ def test_report_rows_state_the_definition_and_the_verdict() -> None:
     d2 = fig8_diagnosis(ok)
     assert d2["max_m"] < FIG8_LIMIT_M and d2["peak_steps"] == 0 and d2["steps_without_estimate"] == 0
     assert "| holds |" in fig8_claim_row(dict(f8, max_m=d2["max_m"], below_12cm_fraction=1.0, throughout=d2))
+
+
+def test_a_run_without_any_confirmed_estimate_fails_the_claim_with_a_report_row() -> None:
+    series, _ = _series()
+    never = dict(series, error=[math.nan] * len(series["t_s"]))
+    d = fig8_diagnosis(never)
+    assert d["max_m"] is None and d["from_s"] is None and d["below_fraction"] == 0.0
+    f8 = {"scenario": "two-rooms", "seed": 0, "filter": "FPF@100", "mean_m": d["mean_m"], "max_m": d["max_m"],
+          "coverage": 0.0, "below_12cm_fraction": d["below_fraction"], "throughout": d}
+    assert "does not hold" in fig8_claim_row(f8)
+    assert fig8_explained(f8) == []

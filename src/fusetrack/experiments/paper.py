@@ -284,8 +284,11 @@ def fig8_diagnosis(series: dict, limit_m: float = FIG8_LIMIT_M) -> dict:
     camera = np.asarray(series.get("camera_near_m", np.full(len(t), np.nan)), dtype=np.float64)
     fused = np.asarray(series.get("fused_laser", np.zeros(len(t), bool)), dtype=bool)
     have = np.flatnonzero(np.isfinite(err))
-    if not have.size:
-        return {"from_s": None, "steps": 0, "max_m": None}
+    if not have.size:  # the target was never confirmed: the claim cannot hold
+        return {"from_s": None, "steps": 0, "steps_without_estimate": int(len(t)), "max_m": None, "at_s": None,
+                "mean_m": None, "below_fraction": 0.0, "peak_steps": int(len(t)),
+                "causes": {"camera_off": 0, "laser_not_fused": 0, "unseen": 0, "other": int(len(t))},
+                "unseen_steps": 0, "max_seen_m": None, "peaks": []}
     first = int(have[0])
     t, err, laser, camera, fused = t[first:], err[first:], laser[first:], camera[first:], fused[first:]
     ok = np.isfinite(err)
