@@ -12,7 +12,9 @@ feeds a :class:`TrackerGroup` of trackers, one per filter and particle count.
   the standard deviation of the error over every scored step of every run (the paper's "variance" is given in
   metres, so a spread: this is it). A run's error is the distance of the target's confirmed track to the true
   person at each laser step after the first 2 s, in W.
-* **Fig. 8**: the first run's FPF at N = 100: estimated and true paths over the static map, error over time.
+* **Fig. 8**: the first run's FPF at N = 100: estimated and true paths over the static map, error over time; the
+  claim over every laser step from the target's first confirmed estimate on, each step at or above 12 cm given
+  its cause against the truth (:func:`fig8_diagnosis`).
 * **§5.4 / Fig. 9**: ``two-rooms-crossing`` (person B walks in from the right beside A), seed 5 as the demo's
   (the seed where the laser alone pairs A's and B's legs): FPF with the shoe colour against the laser alone
   (LPF) and the colour-blind FPF.
