@@ -2,16 +2,21 @@
 
 Run ``python benchmarks/vision.py`` (``--json`` for one JSON object, ``--quick`` for fewer frames). Frames: the
 realistic look of ``two-rooms-crossing`` (seeds 0 and 1, each appearance class of the target) and the plain look,
-rendered and JPEG-decoded first (not timed). Then, in the same process, on the same decoded frames:
+rendered and JPEG-decoded first (not timed; a JPEG decode is timed apart, ``decode``). Then, in the same process,
+on the same decoded frames, each once (cold, as in a log):
 
 * **floor**: ``cv2.cvtColor(BGR → HSV)`` + ``cv2.calcBackProject`` of the (m, m) H-S reference — the least any
   colour back-projection detector does per frame;
-* **detect**: :meth:`fusetrack.vision.frontend.VisionFrontEnd.push` (H-S + value bins, background model,
+* **detect**: :meth:`fusetrack.vision.frontend.VisionFrontEnd.frame` (the frame's colours, once) and
+  :meth:`~fusetrack.vision.frontend.VisionFrontEnd.push` on it (H-S + value bins, background model,
   candidates, contact points, Z_C, covariance);
-* **detect + evidence**: ``push`` and :meth:`~fusetrack.vision.frontend.VisionFrontEnd.colour_evidence` built and
-  asked for 100 particles (what the fused pipeline does per frame).
+* **detect + evidence**: that, and :meth:`~fusetrack.vision.frontend.VisionFrontEnd.colour_evidence` of the same
+  frame asked for 100 particles around the target's true position (σ 0.25 m: a filter's particles), what the
+  fused pipeline does per frame (issue 10's target: within 3× the floor); ``evidence spread``: the same with the
+  100 particles spread over the room instead (the worst case: their boxes cover the image);
+* **unshared**: ``push(image)`` and ``colour_evidence(image)`` each from the image (two colour conversions).
 
-Printed: median / mean / p95 ms per frame and the ratio to the floor's median (issue 10's target: within 3×).
+Printed: median / mean / p95 ms per frame and the ratio to the floor's median.
 One core: thread variables set to 1 before numpy is imported, CPU affinity to one core, ``cv2.setNumThreads(1)``.
 """
 
@@ -35,8 +40,9 @@ def _pin() -> None:
         os.sched_setaffinity(0, {cpus[0]})
 
 
-def _frames(n_per_pass: int) -> list[tuple[str, object, np.ndarray, np.ndarray, object]]:
-    """(label, front end, decoded frame, H-S reference, world_T_camera) for the frames to time."""
+def _frames(n_per_pass: int) -> list[tuple[str, object, np.ndarray, np.ndarray, object, np.ndarray, object]]:
+    """(label, front end, decoded frame, H-S reference, world_T_camera, the target's true position (2,) [m], the
+    CompressedImage) for the frames to time."""
     from fusetrack.evaluation.vision import CLASSES
     from fusetrack.experiments.fused_tracking import given_reference, shoe_reference
     from fusetrack.geometry.se2 import Pose2D
@@ -53,15 +59,17 @@ def _frames(n_per_pass: int) -> list[tuple[str, object, np.ndarray, np.ndarray, 
         cfg.camera.realistic.target_class = cls
         reader = SimulationReader("two-rooms-crossing", seed, 60.0, cfg)
         target = reader.run.scenario.target_id
+        walker = next(w for w in reader.run.scenario.walkers if w.person_id == target)
         ref = given_reference(reader, target)
         hs_ref = shoe_reference(reader.look.people[target].shoe.upper if reader.look else
                                 reader.run.scenario.target.shoe_color, cfg)
         fe = VisionFrontEnd(reader.camera().camera_info(0), camera_mount(cfg), laser_mount_pose2d(cfg), ref)
         rng = np.random.default_rng(seed)
         for t in np.linspace(2.0, 58.0, n_per_pass):
-            img = reader.image_at(float(t), rng).decode().pixels
+            jpeg = reader.image_at(float(t), rng)
             pose = world_T_camera_optical(Pose2D.from_array(reader.run.motion.pose_at(float(t))[0]), cfg)
-            out.append((f"{look}/{cls or 'plain'}", fe, img, hs_ref, pose))
+            xy = walker.position(np.array([float(t)]))[0]
+            out.append((f"{look}/{cls or 'plain'}", fe, jpeg.decode().pixels, hs_ref, pose, xy, jpeg))
     return out
 
 
@@ -80,38 +88,50 @@ def main(argv: list[str] | None = None) -> int:
 
     cv2.setNumThreads(1)
     frames = _frames(5 if a.quick else 20)
-    particles = np.random.default_rng(0).uniform([0.0, 0.0], [12.0, 5.0], (100, 2))
-    floor, detect, both = [], [], []
-    for _label, fe, img, hs_ref, pose in frames:
+    rng = np.random.default_rng(0)
+    spread = rng.uniform([0.0, 0.0], [12.0, 5.0], (100, 2))
+    times: dict[str, list[float]] = {k: [] for k in ("floor", "decode", "detect", "detect_and_evidence",
+                                                      "detect_and_evidence_spread", "unshared")}
+    clock = time.process_time
+    for _label, fe, img, hs_ref, pose, xy, jpeg in frames:
+        around = xy + rng.normal(0.0, 0.25, (100, 2))
         scaled = (hs_ref / hs_ref.max() * 255).astype(np.float32)
-        t0 = time.process_time()
+        t0 = clock()
         hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
         cv2.calcBackProject([hsv], [0, 1], scaled, [0, 180, 0, 256], 1.0)
-        t1 = time.process_time()
+        t1 = clock()
+        frame = fe.frame(img)
+        fe.push(frame)
+        t2 = clock()
+        fe.colour_evidence(frame, pose)(around)
+        t3 = clock()
+        fe.colour_evidence(frame, pose)(spread)
+        t4 = clock()
         fe.push(img)
-        t2 = time.process_time()
-        fe.colour_evidence(img, pose)(particles)
-        t3 = time.process_time()
-        floor.append(1e3 * (t1 - t0))
-        detect.append(1e3 * (t2 - t1))
-        both.append(1e3 * (t3 - t1))
-    f, d, b = _stats(floor), _stats(detect), _stats(both)
-    result = {
-        "frames": len(frames),
-        "floor": f,
-        "detect": d,
-        "detect_and_evidence": b,
-        "detect_over_floor": d["median_ms"] / f["median_ms"],
-        "detect_and_evidence_over_floor": b["median_ms"] / f["median_ms"],
-    }
+        fe.colour_evidence(img, pose)(around)
+        t5 = clock()
+        jpeg.decode()
+        t6 = clock()
+        for key, ms in (("floor", t1 - t0), ("detect", t2 - t1), ("detect_and_evidence", t3 - t1),
+                        ("detect_and_evidence_spread", t2 - t1 + t4 - t3), ("unshared", t5 - t4),
+                        ("decode", t6 - t5)):
+            times[key].append(1e3 * ms)
+    st = {k: _stats(v) for k, v in times.items()}
+    floor = st["floor"]["median_ms"]
+    ratios = {f"{k}_over_floor": st[k]["median_ms"] / floor for k in st if k != "floor"}
+    result = {"frames": len(frames), **st, **ratios}
     if a.json:
         print(json.dumps(result))
         return 0
-    print(f"{len(frames)} frames 640x480, one core, CPU time per frame")
-    for name, s in (("floor (cvtColor + calcBackProject)", f), ("detect (push)", d), ("push + colour evidence", b)):
-        print(f"  {name:<36} median {s['median_ms']:6.2f}  mean {s['mean_ms']:6.2f}  p95 {s['p95_ms']:6.2f} ms")
-    print(f"  push / floor {result['detect_over_floor']:.2f}x, push + evidence / floor "
-          f"{result['detect_and_evidence_over_floor']:.2f}x (target: within 3x)")
+    print(f"{len(frames)} frames 640x480, one core, CPU time per frame (each frame once)")
+    names = {"floor": "floor (cvtColor + calcBackProject)", "detect": "detect (frame + push)",
+             "detect_and_evidence": "detect + colour evidence", "detect_and_evidence_spread": "... evidence spread",
+             "unshared": "unshared push + evidence", "decode": "JPEG decode (apart)"}
+    for key, name in names.items():
+        s = st[key]
+        ratio = "" if key == "floor" else f"  {s['median_ms'] / floor:5.2f}x floor"
+        print(f"  {name:<36} median {s['median_ms']:6.2f}  mean {s['mean_ms']:6.2f}  p95 {s['p95_ms']:6.2f} ms{ratio}")
+    print(f"  vision (detect + evidence) / floor: {result['detect_and_evidence_over_floor']:.2f}x (target: within 3x)")
     return 0
 
 

@@ -516,6 +516,7 @@ def _camera_step(
     base_pose = laser_pose.compose(laser_in_base.inverse())
     world_T_camera = Transform3D.from_pose2d(base_pose) @ cam.base_T_camera  # type: ignore[operator]
     dets: list[Detection] | None = None
+    colours = None  # the frame's ColourFrame: one colour conversion shared by the detector and the colour evidence
     if cam.vision is None:
         if cam.reference is None:  # --target-shoes auto: learn the shoes once the laser has a target
             target = tracker.target()
@@ -526,7 +527,8 @@ def _camera_step(
                 return None
             candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
                                        cam.setup.vision_config)
-            dets = candidate.push(pixels, laser_pose, frame.stamp_ns)
+            colours = candidate.frame(pixels)
+            dets = candidate.push(colours, laser_pose, frame.stamp_ns)
             if not any(_distance_to(d, laser_pose, target.position) <= AGREE_M for d in dets):
                 return None  # the camera does not see the shoes where the laser has the target: not yet
             cam.reference, cam.vision = ref, candidate
@@ -542,8 +544,9 @@ def _camera_step(
     vision = cam.vision
     try:
         if dets is None:
-            dets = vision.push(pixels, laser_pose, frame.stamp_ns)  # type: ignore[attr-defined]
-        colour = vision.colour_evidence(pixels, world_T_camera) if tracker.config.use_colour else None  # type: ignore[attr-defined]
+            colours = vision.frame(pixels)  # type: ignore[attr-defined]
+            dets = vision.push(colours, laser_pose, frame.stamp_ns)  # type: ignore[attr-defined]
+        colour = vision.colour_evidence(colours, world_T_camera) if tracker.config.use_colour else None  # type: ignore[attr-defined]
     except InputError as exc:
         _skip_frame(cam, frame, str(exc))
         return None

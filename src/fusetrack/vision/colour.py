@@ -24,7 +24,7 @@ uint8 or bool, non-zero = inside.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -169,6 +169,26 @@ def bhattacharyya(p: ArrayLike, q: ArrayLike) -> float:
     return bhattacharyya_distance(p, q)
 
 
+def bhattacharyya_to(q: ArrayLike) -> Callable[[ArrayLike], float]:
+    """``p ↦ bhattacharyya(p, q)`` for many histograms ``p`` against one ``q``: ``q`` normalised once, then the same
+    arithmetic as :func:`fusetrack.tracking.association.bhattacharyya_distance` (the same numbers, tested)."""
+    b = np.asarray(q, dtype=np.float64).ravel()
+    sb = b.sum()
+    qn = np.clip(b / sb, 0.0, None) if sb > 0.0 else None
+
+    def distance(p: ArrayLike) -> float:
+        a = np.asarray(p, dtype=np.float64).ravel()
+        if a.shape != b.shape:
+            return bhattacharyya(a, b)  # its error, naming the shapes
+        sa = a.sum()
+        if qn is None or sa <= 0.0:
+            return 1.0
+        bc = float(np.sum(np.sqrt(np.clip(a / sa, 0.0, None) * qn)))
+        return float(np.sqrt(max(0.0, 1.0 - min(bc, 1.0))))
+
+    return distance
+
+
 def reference_from_regions(
     regions: Sequence[ArrayLike],
     masks: Sequence[ArrayLike | None] | None = None,
@@ -254,6 +274,221 @@ def back_project(
         bp = cv2.calcBackProject([achromatic], [0, 1], hs, [*H_RANGE, *S_RANGE], 1.0)
         bp = cv2.add(bp, cv2.calcBackProject([achromatic], [1, 2], sv, [*S_RANGE, *S_RANGE], 1.0))
     return bp.astype(np.float32) / np.float32(255.0)
+
+
+# ---------------------------------------------------------------------------------------------- one frame, shared
+
+#: The value bins' first edge is DARK_V: a pixel is dark (achromatic) exactly when it is in value bin 0, so a pixel's
+#: (H bin, S bin, V bin) of its raw HSV decides where :func:`achromatic_hsv` sends it (ColourFrame relies on it).
+assert DARK_V * VALUE_BINS == 256, "ColourFrame's codes need DARK_V to be the first value-bin edge"
+
+
+def _code_tables(bins: int) -> tuple[NDArray[np.float32], NDArray[np.uint8], NDArray[np.int64], ...]:
+    """For :class:`ColourFrame`: the (bins, bins) ``cv2.calcBackProject`` table of the H-S codes
+    ``(h·m + s)·VALUE_BINS``; the (256,) look-up table of a V value's bin (OpenCV's own binning, read back from
+    ``cv2.calcBackProject`` of a ramp); and per code (256,) its H, S and V bins."""
+    import cv2
+
+    hs = (np.arange(bins * bins, dtype=np.float32) * VALUE_BINS).reshape(bins, bins)
+    ramp = np.arange(256, dtype=np.uint8).reshape(1, 256)
+    v_bin = cv2.calcBackProject([ramp], [0], np.arange(VALUE_BINS, dtype=np.float32), [*S_RANGE], 1.0).reshape(256)
+    code = np.arange(256)
+    return hs, v_bin, code // (bins * VALUE_BINS), (code // VALUE_BINS) % bins, code % VALUE_BINS
+
+
+_CODE_TABLES: dict[int, tuple] = {}
+_V_SCALE = 1.0 / (256 // VALUE_BINS)  # V → its bin as V / 64 − 0.5 + 1/128, rounded (see _add_value_bins)
+_V_SHIFT = -0.5 + 0.5 * _V_SCALE
+_WEIGHTED_EXACT: list[bool] = []
+
+
+def _add_value_bins(hs_codes: NDArray[np.uint8], v: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """``hs_codes + V bin`` (H, W) uint8 from the H-S codes (multiples of VALUE_BINS) and the V channel.
+
+    One ``cv2.addWeighted``, ``round(code + V/64 − 0.5 + 1/128)``: V/64 − 0.5 + 1/128 is at least 1/128 from a
+    half-integer, so the rounding gives ⌊V/64⌋ exactly (2.5× faster than a ``cv2.LUT`` of V and an add). Checked
+    once against OpenCV's own V binning over every (code, V) pair; if this build rounds otherwise, the LUT is used.
+    """
+    import cv2
+
+    v_bin = _code_tables(2)[1] if not _WEIGHTED_EXACT or not _WEIGHTED_EXACT[0] else None
+    if not _WEIGHTED_EXACT:
+        codes = np.repeat((np.arange(64, dtype=np.uint8) * VALUE_BINS)[:, None], 256, axis=1)
+        values = np.repeat(np.arange(256, dtype=np.uint8)[None, :], 64, axis=0)
+        got = cv2.addWeighted(codes, 1.0, values, _V_SCALE, _V_SHIFT)
+        _WEIGHTED_EXACT.append(bool(np.array_equal(got, codes + v_bin[values])))
+    if _WEIGHTED_EXACT[0]:
+        return cv2.addWeighted(hs_codes, 1.0, v, _V_SCALE, _V_SHIFT)
+    return cv2.add(hs_codes, cv2.LUT(v, v_bin))
+_FOLD_INDEX: dict[tuple[int, bool], NDArray[np.int64]] = {}
+
+
+class ColourFrame:
+    """One image's colours, computed once and shared by the shoe detector and the colour evidence.
+
+    ``ColourFrame(image, bins)``: ``image`` BGR (H, W, 3) uint8 (or a :class:`fusetrack.messages.Image`),
+    ``bins`` m. One ``cv2.cvtColor`` to HSV and one ``cv2.calcBackProject`` give every pixel its H-S code
+    ``(h·m + s)·VALUE_BINS``, and its V bin added on the first use of value bins, its colour code
+    ``(h·m + s)·VALUE_BINS + v`` (uint8: its H, S and V bins as OpenCV bins them, m² · VALUE_BINS ≤ 256 codes). Then
+    a back-projection of any table is one ``cv2.LUT`` (per code the value ``cv2.calcBackProject`` gives that bin),
+    and a region's histogram one 256-bin ``cv2.calcHist`` of its codes, folded: the same numbers as
+    :func:`back_project` and :func:`colour_histogram` on the image, at a fraction of their cost (tested against
+    them). With more than 8 bins the codes do not fit a byte and the frame falls back on those functions.
+
+    ``hsv`` (H, W, 3) uint8 the image in HSV; ``hs_codes``, ``codes`` (H, W) uint8, None on the fallback;
+    ``shape`` (H, W).
+    """
+
+    def __init__(self, image: object, bins: int = DEFAULT_BINS) -> None:
+        import cv2
+
+        self.bins = _check_bins(bins)
+        self.hsv = to_hsv(image)
+        self.shape: tuple[int, int] = self.hsv.shape[:2]
+        self._achromatic: NDArray[np.uint8] | None = None
+        self._codes: NDArray[np.uint8] | None = None
+        self._image_hist: dict[bool, NDArray[np.float64]] = {}
+        #: (H, W) uint8 H-S codes ``(h·m + s)·VALUE_BINS`` (V bin 0); None on the fallback (more than 8 bins)
+        self.hs_codes: NDArray[np.uint8] | None = None
+        if self.bins * self.bins * VALUE_BINS <= 256:
+            if self.bins not in _CODE_TABLES:
+                _CODE_TABLES[self.bins] = _code_tables(self.bins)
+            table = _CODE_TABLES[self.bins][0]
+            self.hs_codes = cv2.calcBackProject([self.hsv], [0, 1], table, [*H_RANGE, *S_RANGE], 1.0)
+
+    @property
+    def codes(self) -> NDArray[np.uint8] | None:
+        """(H, W) uint8 the full codes ``(h·m + s)·VALUE_BINS + v`` (made on first use: only value-bin tables and
+        histograms need V); None on the fallback."""
+        import cv2
+
+        if self._codes is None and self.hs_codes is not None:
+            self._codes = _add_value_bins(self.hs_codes, cv2.extractChannel(self.hsv, 2))
+        return self._codes
+
+    def _codes_for(self, value: bool) -> NDArray[np.uint8] | None:
+        return self.codes if value else self.hs_codes
+
+    @property
+    def achromatic(self) -> NDArray[np.uint8]:
+        """:func:`achromatic_hsv` of the image (made on first use: the codes do not need it)."""
+        if self._achromatic is None:
+            self._achromatic = achromatic_hsv(self.hsv)
+        return self._achromatic
+
+    def _check(self, table: ArrayLike) -> tuple[NDArray[np.float64], bool]:
+        ref = check_reference(table)
+        if ref.shape[1] != self.bins:
+            raise InputError(f"reference histogram: {ref.shape[1]} bins, the colour frame has {self.bins}")
+        return ref, ref.shape[0] == ref.shape[1] + 1
+
+    def _per_code(self, table: NDArray[np.float64], value: bool) -> NDArray[np.float64]:
+        """(256,) per code, the table's entry of that code's bin (value bins for the achromatic codes)."""
+        h, s, v = _CODE_TABLES[self.bins][2:]
+        h = np.minimum(h, self.bins - 1)  # codes past m² · VALUE_BINS do not occur: any bin will do
+        if not value:
+            return table[h, s]
+        # achromatic (S bin 0, or dark: V bin 0, which achromatic_hsv sends to S 0): the value row at V's bin
+        achromatic = (s == 0) | (v == 0)
+        return np.where(achromatic, table[self.bins, np.where(s == 0, v, 0)], table[h, s])
+
+    def _lut_u8(self, ref: NDArray[np.float64], value: bool, scale_to_max: bool) -> NDArray[np.uint8]:
+        """(256,) uint8 per code: the value ``cv2.calcBackProject`` writes for it (:func:`back_project`'s table
+        scaled to 0-255 in float32, rounded to nearest as OpenCV's ``saturate_cast``)."""
+        top = ref.max() if scale_to_max else 1.0
+        scaled = (np.clip(ref / top, 0.0, 1.0) * 255.0).astype(np.float32)
+        per_code = self._per_code(scaled.astype(np.float64), value).astype(np.float32)
+        return np.clip(np.rint(per_code), 0, 255).astype(np.uint8)
+
+    def back_project(self, table: ArrayLike, scale_to_max: bool = True) -> NDArray[np.float32]:
+        """:func:`back_project` of ``table`` ((m, m) or (m + 1, m)) onto this image: (H, W) float32 in [0, 1]."""
+        return self.projector(table, scale_to_max)(0, self.shape[0], 0, self.shape[1])
+
+    def projector(
+        self, table: ArrayLike, scale_to_max: bool = True
+    ) -> Callable[[int, int, int, int], NDArray[np.float32]]:
+        """:meth:`back_project` of a part of the image: ``f(v0, v1, u0, u1)`` → the back-projection (float32) of rows
+        v0…v1−1 and columns u0…u1−1, computed when asked (the colour evidence needs only where the particles are)."""
+        import cv2
+
+        ref, value = self._check(table)
+        codes = self._codes_for(value)
+        if codes is None:
+            whole = back_project(self.achromatic if value else self.hsv, ref, scale_to_max, prepared=value)
+            return lambda v0, v1, u0, u1: whole[v0:v1, u0:u1]
+        lut = self._lut_u8(ref, value, scale_to_max).astype(np.float32) / np.float32(255.0)
+        return lambda v0, v1, u0, u1: cv2.LUT(codes[v0:v1, u0:u1], lut)
+
+    def at_least(self, table: ArrayLike, level: float) -> NDArray[np.uint8]:
+        """(H, W) uint8, 1 where ``back_project(table, scale_to_max=False) >= level``, else 0 (one ``cv2.LUT``)."""
+        import cv2
+
+        ref, value = self._check(table)
+        codes = self._codes_for(value)
+        if codes is None:
+            return (self.back_project(ref, scale_to_max=False) >= level).astype(np.uint8)
+        values = self._lut_u8(ref, value, False).astype(np.float32) / np.float32(255.0)
+        return cv2.LUT(codes, (values >= level).astype(np.uint8))
+
+    def histogram(
+        self, value: bool, mask: ArrayLike | None = None, box: tuple[int, int, int, int] | None = None
+    ) -> NDArray[np.float64]:
+        """:func:`colour_histogram` (sum 1; (m + 1, m) with ``value``, else (m, m)) of the pixels inside ``box``
+        (u0, v0, width, height) [px] (None: the whole image) where ``mask`` (the box's shape; None: all) is
+        non-zero."""
+        import cv2
+
+        u0, v0, w, h = (0, 0, self.shape[1], self.shape[0]) if box is None else box
+        codes = self._codes_for(value)
+        if codes is None:
+            src = (self.achromatic if value else self.hsv)[v0 : v0 + h, u0 : u0 + w]
+            return colour_histogram(src, mask, self.bins, value, prepared=value)
+        m = mask if isinstance(mask, np.ndarray) and mask.dtype == np.uint8 and mask.shape == (h, w) else \
+            _mask_u8(mask, (h, w))  # a uint8 mask is used as it is (non-zero = inside, as calcHist reads it)
+        counts = cv2.calcHist([codes[v0 : v0 + h, u0 : u0 + w]], [0], m, [256], [0.0, 256.0])
+        return self._fold_counts(counts, value)
+
+    def _fold_counts(self, counts: NDArray[np.float32], value: bool) -> NDArray[np.float64]:
+        """(256,) counts per code → the histogram (sum 1) of :func:`colour_histogram`: each code's count added into
+        its bin (integer counts: exact sums, the same numbers as binning the pixels themselves)."""
+        b = self.bins
+        shape = (b + 1, b) if value else (b, b)
+        index = self._fold_index(value)
+        hist = np.bincount(index, weights=counts.reshape(-1), minlength=shape[0] * shape[1]).reshape(shape)
+        total = hist.sum()
+        return hist / total if total > 0 else hist
+
+    def _fold_index(self, value: bool) -> NDArray[np.int64]:
+        """(256,) per code, its flat bin in the (m, m) H-S histogram, or with ``value`` in the (m + 1, m) H-S plus
+        value histogram (module doc: achromatic codes, S bin 0 or dark, go to the value row at their V bin, 0 when
+        dark)."""
+        key = (self.bins, value)
+        if key not in _FOLD_INDEX:
+            b = self.bins
+            h, s, v = _CODE_TABLES[b][2:]
+            h = np.minimum(h, b - 1)  # codes past m² · VALUE_BINS never occur (zero counts): any bin will do
+            index = h * b + s
+            if value:
+                achromatic = (s == 0) | (v == 0)
+                index = np.where(achromatic, b * b + np.where(s == 0, v, 0), index)
+            _FOLD_INDEX[key] = index
+        return _FOLD_INDEX[key]
+
+    def image_histogram(self, value: bool) -> NDArray[np.float64]:
+        """The histogram of every other pixel of every other row (the image's colour distribution, the
+        background model of :func:`fusetrack.vision.shoes.likelihood_table`); made once per frame."""
+        import cv2
+
+        if value not in self._image_hist:
+            codes = self._codes_for(value)
+            if codes is None:
+                src = self.achromatic if value else self.hsv
+                hist = colour_histogram(np.ascontiguousarray(src[::2, ::2]), None, self.bins, value, prepared=value)
+            else:
+                small = np.ascontiguousarray(codes[::2, ::2])
+                hist = self._fold_counts(cv2.calcHist([small], [0], None, [256], [0.0, 256.0]), value)
+            self._image_hist[value] = hist
+        return self._image_hist[value]
 
 
 def check_reference(reference: ArrayLike) -> NDArray[np.float64]:

@@ -27,9 +27,16 @@ from fusetrack.geometry.se2 import Pose2D, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import Detection
-from fusetrack.vision.colour import back_project, check_image, to_hsv
-from fusetrack.vision.projection import backproject_to_floor, check_intrinsics, pixel_rays, project_points
-from fusetrack.vision.shoes import ShoeConfig, ShoeDetection, ShoeRegion, detect_shoes, likelihood_table
+from fusetrack.vision.colour import ColourFrame, back_project, check_image
+from fusetrack.vision.projection import check_intrinsics, intersect_floor, project_checked, rays_checked
+from fusetrack.vision.shoes import (
+    ShoeConfig,
+    ShoeDetection,
+    ShoeRegion,
+    colour_frame,
+    detect_shoes,
+    likelihood_table,
+)
 
 #: §5.1 calibration error (mean 1.17 cm laser-vs-vision distance → Rayleigh σ) [m]; as experiments.noise_model.
 CALIBRATION_STD_M = 0.0117 / math.sqrt(math.pi / 2.0)
@@ -108,6 +115,7 @@ class VisionFrontEnd:
         self.K, self.D = check_intrinsics(camera_info.K, camera_info.D)
         self.width, self.height = int(camera_info.width), int(camera_info.height)
         self.base_T_camera = base_T_camera_optical
+        self._camera_origin = tuple(float(x) for x in base_T_camera_optical.translation)  # (3,) [m], base_link
         self.laser_in_base = laser_in_base
         self._base_to_laser = laser_in_base.inverse()
         ref = np.asarray(reference_histogram, dtype=np.float64)
@@ -124,7 +132,9 @@ class VisionFrontEnd:
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """Floor points (N, 3) [m] in base_link seen at distorted pixels (N, 2) [px]; NaN above the horizon."""
-        return backproject_to_floor(pixels, self.K, self.D, self.base_T_camera)
+        px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+        # K and D were checked once, at construction: the projection need not check them per call
+        return intersect_floor(rays_checked(px, self.K, self.D, normalise=False), self.base_T_camera)
 
     def range_bearing(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) ``[r, φ]`` [m, rad] in the laser frame of the floor points at pixels (N, 2) [px]."""
@@ -149,27 +159,29 @@ class VisionFrontEnd:
         propagated through the full projection (Jacobian by central differences, ±0.5 px); plus the
         calibration error (``calibration_std_m`` in range, ``/r`` in bearing) and ``shape_bearing_std_rad``.
         """
+        return self._z_and_covariance(t1, t2)[1]
+
+    def _z_and_covariance(
+        self, t1: NDArray[np.float64], t2: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Z_C (2,) and its :meth:`measurement_covariance` (2, 2), from one projection of the pair and its
+        eight perturbations."""
         cfg = self.config
         h = 0.5
-        pairs1, pairs2 = [t1], [t2]  # the unperturbed pair first, then ± h on u1, v1, u2, v2 (one projection)
-        for k in range(4):
-            for s in (h, -h):
-                d = np.zeros(4)
-                d[k] = s
-                pairs1.append(t1 + d[:2])
-                pairs2.append(t2 + d[2:])
-        z_all = self._midpoint_z(np.array(pairs1), np.array(pairs2))
+        # the unperturbed pair first, then ± h on u1, v1, u2, v2 (one projection)
+        steps = np.zeros((9, 4))
+        steps[1::2, [0, 1, 2, 3]] = np.diag([h, h, h, h])
+        steps[2::2, [0, 1, 2, 3]] = np.diag([-h, -h, -h, -h])
+        z_all = self._midpoint_z(t1 + steps[:, :2], t2 + steps[:, 2:])
         r, z = float(z_all[0, 0]), z_all[1:]
-        jac = np.zeros((2, 4))
-        for k in range(4):
-            dz = z[2 * k] - z[2 * k + 1]
-            dz[1] = wrap_angle(dz[1])
-            jac[:, k] = dz / (2 * h)
+        dz = z[0::2] - z[1::2]  # (4, 2): +h minus −h per perturbed coordinate
+        dz[:, 1] = wrap_angle(dz[:, 1])
+        jac = (dz / (2 * h)).T
         q2 = (cfg.shoes.cell_px / math.sqrt(12.0)) ** 2
         cov = q2 * jac @ jac.T
         cov[0, 0] += cfg.calibration_std_m**2
         cov[1, 1] += (cfg.calibration_std_m / max(r, 1e-6)) ** 2 + cfg.shape_bearing_std_rad**2
-        return cov
+        return z_all[0], cov
 
     def object_height(self, region: ShoeRegion) -> float:
         """Height [m] above the floor of ``region`` 's top, at the floor distance of its bottom (its contact).
@@ -181,17 +193,17 @@ class VisionFrontEnd:
         u0, v0, w, hgt = region.bbox
         uc = u0 + 0.5 * (w - 1)
         # both rays from one undistortion; the bottom one cut with the floor z = 0 (base_link)
-        rays = pixel_rays(np.array([[uc, v0 + hgt - 0.5], [uc, v0 - 0.5]]), self.K, self.D)
-        down, ray = rays @ self.base_T_camera.rotation.T
-        o = self.base_T_camera.translation
-        if not (np.all(np.isfinite(down)) and down[2] < -1e-12):
+        rays = rays_checked(np.array([[uc, v0 + hgt - 0.5], [uc, v0 - 0.5]]), self.K, self.D)
+        (dx, dy, dz), (rx, ry, rz) = (rays @ self.base_T_camera.rotation.T).tolist()  # down, up; floats from here
+        ox, oy, oz = self._camera_origin
+        if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dz) and dz < -1e-12):
             return float("nan")
-        bottom = o - o[2] / down[2] * down
-        d_p = math.hypot(bottom[0] - o[0], bottom[1] - o[1])
-        d_ray = math.hypot(ray[0], ray[1])
+        s = oz / dz
+        d_p = math.hypot((ox - s * dx) - ox, (oy - s * dy) - oy)  # the bottom's floor point P, from the camera
+        d_ray = math.hypot(rx, ry)
         if d_ray <= 1e-12:
             return float("inf")
-        return float(o[2] + ray[2] * d_p / d_ray)
+        return oz + rz * d_p / d_ray
 
     def _accept(self, region: ShoeRegion) -> bool:
         u0, v0, w, hgt = region.bbox
@@ -202,22 +214,34 @@ class VisionFrontEnd:
         return bool(np.isfinite(height) and height <= self.config.max_object_height_m)
 
     # ------------------------------------------------------------------ per image
+    def frame(self, image: object) -> ColourFrame:
+        """The :class:`~fusetrack.vision.colour.ColourFrame` of ``image`` (Image, CompressedImage, (H, W, 3) uint8
+        BGR, or a ColourFrame, returned as it is): its colour conversion and bin codes, made once and shared by
+        :meth:`push` and :meth:`colour_evidence` of one frame. A corrupt, empty or wrong-size image raises
+        :class:`InputError`."""
+        if isinstance(image, ColourFrame):
+            frame = colour_frame(image, self.config.shoes.bins)
+            shape = frame.shape
+        else:
+            pixels = _pixels_of(image)
+            shape = pixels.shape[:2]
+        if shape != (self.height, self.width):
+            raise InputError(f"image: {shape[1]}x{shape[0]} px, camera_info says {self.width}x{self.height}")
+        return frame if isinstance(image, ColourFrame) else ColourFrame(pixels, self.config.shoes.bins)
+
     def detect(self, image: object) -> ShoeDetection | None:
-        """The target's shoes in ``image`` (Image, CompressedImage or (H, W, 3) uint8 BGR), or None."""
-        pixels = _pixels_of(image)
-        if pixels.shape[:2] != (self.height, self.width):
-            raise InputError(
-                f"image: {pixels.shape[1]}x{pixels.shape[0]} px, camera_info says {self.width}x{self.height}"
-            )
-        return detect_shoes(pixels, self.reference, self.config.shoes, self._accept)
+        """The target's shoes in ``image`` (Image, CompressedImage, (H, W, 3) uint8 BGR or its :meth:`frame`), or
+        None."""
+        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept)
 
     def push(
         self, image: object, laser_pose_world: Pose2D | None = None, stamp_ns: int | None = None
     ) -> list[Detection]:
         """Camera detections (0 or 1) of the target in one image.
 
-        ``image``: :class:`~fusetrack.messages.Image`, :class:`~fusetrack.messages.CompressedImage` or a BGR
-        array; a corrupt or empty image raises :class:`InputError`. ``laser_pose_world`` is accepted for
+        ``image``: :class:`~fusetrack.messages.Image`, :class:`~fusetrack.messages.CompressedImage`, a BGR
+        array or its :meth:`frame` (made once when :meth:`colour_evidence` is asked for too); a corrupt or empty
+        image raises :class:`InputError`. ``laser_pose_world`` is accepted for
         symmetry with the laser front end and not needed: Z_C is in the laser frame. The stamp is the image's
         (or ``stamp_ns``). Nothing is returned when no shoe is found or T¹, T² do not meet the floor.
         """
@@ -227,19 +251,19 @@ class VisionFrontEnd:
         self.last = det
         if det is None:
             return []
-        z = self._midpoint_z(det.t1[None], det.t2[None])[0]
+        z, cov = self._z_and_covariance(det.t1, det.t2)
         if not np.all(np.isfinite(z)) or not (self.config.min_range_m <= z[0] <= self.config.max_range_m):
             return []
-        cov = self.measurement_covariance(det.t1, det.t2)
         rb = RangeBearing(CAMERA, z, cov, stamp)
         return [Detection(CAMERA, rb, det.colour_distance, det.histogram)]
 
     def colour_evidence(
         self, image: object, world_T_camera: Transform3D, reference: ArrayLike | None = None
     ) -> ColourEvidence:
-        """:func:`colour_evidence` with this front end's calibration and settings (default: its own reference)."""
+        """:func:`colour_evidence` with this front end's calibration and settings (default: its own reference).
+        ``image`` as :meth:`push`; give both the same :meth:`frame` to convert its colours once."""
         ref = self.reference if reference is None else reference
-        return colour_evidence(image, world_T_camera, ref, self.K, self.D, self.config)
+        return _colour_evidence(self.frame(image), world_T_camera, ref, self.K, self.D, self.config)
 
 
 def _expected_backprojection(reference: NDArray[np.float64]) -> float:
@@ -261,34 +285,48 @@ def colour_evidence(
     For each position the shoe patch — a floor square of half side ``evidence_half_side_m`` around it, up
     to ``evidence_height_m`` high — is projected into the image; its bounding box is the patch. Exact
     histograms per particle would cost a ``calcHist`` each; instead the back-projection of the reference is
-    computed once and its mean over each box read from an integral image (``cv2.integral``, O(1) per
-    particle). The approximation: if a fraction f of the box's pixels are drawn from the reference and the
-    rest have colours the reference lacks, the box histogram is f·q + (1 − f)·b with b ⟂ q, so
+    computed once per call over the span of the boxes and its mean over each box read from an integral image
+    (``cv2.integral``, O(1) per particle). The approximation: if a fraction f of the box's pixels are drawn from
+    the reference and the rest have colours the reference lacks, the box histogram is f·q + (1 − f)·b with b ⟂ q, so
     BC = √f and D_B = √(1 − √f); f is estimated as the mean back-projection divided by the mean
     back-projection of a pixel drawn from the reference (Σ q²/max q), clipped to [0, 1]. Boxes outside the
     image, behind the camera, or less than ``evidence_min_visible`` inside give 1.0 (no evidence).
     The image's colour confidence c (:func:`fusetrack.vision.shoes.likelihood_table`: the share of the
     reference the floor, walls and trousers of this image do not also have) weighs the result,
     ``D' = 1 − c (1 − D)``: at c = 0 every position gets 1, and the filter's colour weight changes nothing.
+
+    ``image``: an Image, CompressedImage, BGR array, or the image's
+    :class:`~fusetrack.vision.colour.ColourFrame` (the detector's, so the colours are converted once a frame).
     """
+    cfg = config or VisionConfig()
+    k, d = check_intrinsics(K, dist)
+    frame = colour_frame(image if isinstance(image, ColourFrame) else _pixels_of(image), cfg.shoes.bins)
+    return _colour_evidence(frame, world_T_camera, reference, k, d, cfg)
+
+
+def _colour_evidence(
+    frame: ColourFrame,
+    world_T_camera: Transform3D,
+    reference: ArrayLike,
+    k: NDArray[np.float64],
+    d: NDArray[np.float64],
+    cfg: VisionConfig,
+) -> ColourEvidence:
+    """:func:`colour_evidence` on a frame, with ``k``, ``d`` checked."""
     import cv2
 
-    cfg = config or VisionConfig()
-    pixels = _pixels_of(image)
-    k, d = check_intrinsics(K, dist)
     ref = np.asarray(reference, dtype=np.float64)
-    hsv = to_hsv(pixels)
-    bp = back_project(hsv, ref)
-    integral = cv2.integral(bp.astype(np.float64))  # (H+1, W+1)
+    back_projection = frame.projector(ref)  # computed per call where the boxes are, not over the whole image
     m_ref = _expected_backprojection(ref)
     # How far colour can tell the target here (vision.shoes.likelihood_table): with confidence c the distances are
     # pulled towards 1 (no evidence), D' = 1 − c (1 − D): equal everywhere at c = 0, so the filter's colour weight
     # then changes nothing.
-    _, _, confidence = likelihood_table(hsv, ref / ref.sum(), cfg.shoes)
-    hgt, wid = bp.shape
+    _, _, confidence = likelihood_table(frame, ref / ref.sum(), cfg.shoes)
+    hgt, wid = frame.shape
     cam_T_world = world_T_camera.inverse()
     s, z_top = cfg.evidence_half_side_m, cfg.evidence_height_m
     corners = np.array([[dx, dy, dz] for dx in (-s, s) for dy in (-s, s) for dz in (0.0, z_top)])  # (8, 3)
+    whole: list[NDArray[np.float64]] = []  # the whole image's integral, once a call needs it
 
     def evidence(positions: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
@@ -299,7 +337,7 @@ def colour_evidence(
         pts = np.zeros((n, 8, 3))
         pts[:, :, :2] = p[:, None, :] + corners[None, :, :2]
         pts[:, :, 2] = corners[None, :, 2]
-        uv = project_points(cam_T_world.transform_points(pts.reshape(-1, 3)), k, d).reshape(n, 8, 2)
+        uv = project_checked(cam_T_world.transform_points(pts.reshape(-1, 3)), k, d).reshape(n, 8, 2)
         ok = np.all(np.isfinite(uv), axis=(1, 2))
         uv = np.where(np.isfinite(uv), uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
         u_lo, u_hi = uv[..., 0].min(axis=1), uv[..., 0].max(axis=1)
@@ -316,6 +354,16 @@ def colour_evidence(
         if not np.any(good):
             return out
         a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
+        # The integral image (the float32 back-projection summed in float64: exact sums, whatever the span) of the
+        # boxes' span only, or of the whole image, made once, when they span most of it.
+        u_min, v_min, u_max, v_max = int(a0.min()), int(b0.min()), int(a1.max()), int(b1.max())
+        if (u_max - u_min) * (v_max - v_min) > 0.5 * hgt * wid:
+            if not whole:
+                whole.append(cv2.integral(back_projection(0, hgt, 0, wid), sdepth=cv2.CV_64F))
+            integral, u_min, v_min = whole[0], 0, 0
+        else:
+            integral = cv2.integral(back_projection(v_min, v_max, u_min, u_max), sdepth=cv2.CV_64F)
+        a0, a1, b0, b1 = a0 - u_min, a1 - u_min, b0 - v_min, b1 - v_min
         total = integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]
         mean = total / area[good]
         f = np.clip(mean / m_ref, 0.0, 1.0)

@@ -81,6 +81,11 @@ def distort_normalised(xy: ArrayLike, dist: ArrayLike) -> NDArray[np.float64]:
     """
     p = _as_points(xy, 2, "normalised points")
     _, d = check_intrinsics(np.eye(3), dist)
+    return _distort(p, d)
+
+
+def _distort(p: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`distort_normalised` of checked (N, 2) points and a checked distortion vector."""
     if d.size == 0:
         return p.copy()
     c = np.zeros(12)
@@ -106,13 +111,18 @@ def project_points(points_cam: ArrayLike, K: ArrayLike, dist: ArrayLike | None =
     meaningful.
     """
     k, d = check_intrinsics(K, dist)
-    p = _as_points(points_cam, 3, "camera points")
+    return project_checked(_as_points(points_cam, 3, "camera points"), k, d)
+
+
+def project_checked(p: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`project_points` of float (N, 3) points with ``k``, ``d`` already checked (:func:`check_intrinsics`):
+    for a caller that projects every frame with one calibration (the vision front end checks it once)."""
     out = np.full((p.shape[0], 2), np.nan)
     ahead = p[:, 2] > MIN_DEPTH
     if not np.any(ahead):
         return out
     q = p[ahead]
-    xy = distort_normalised(q[:, :2] / q[:, 2:3], d)
+    xy = _distort(q[:, :2] / q[:, 2:3], d)
     out[ahead, 0] = k[0, 0] * xy[:, 0] + k[0, 1] * xy[:, 1] + k[0, 2]
     out[ahead, 1] = k[1, 1] * xy[:, 1] + k[1, 2]
     return out
@@ -125,12 +135,17 @@ def undistort_pixels(pixels: ArrayLike, K: ArrayLike, dist: ArrayLike | None = N
     visible errors in the corners of a strongly distorting lens). NaN pixels give NaN rows.
     """
     k, d = check_intrinsics(K, dist)
-    px = _as_points(pixels, 2, "pixels")
-    out = np.full(px.shape, np.nan)
-    ok = np.all(np.isfinite(px), axis=1)
-    if not np.any(ok):
+    return undistort_checked(_as_points(pixels, 2, "pixels"), k, d)
+
+
+def undistort_checked(px: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`undistort_pixels` of float (N, 2) pixels with ``k``, ``d`` already checked (:func:`check_intrinsics`)."""
+    finite = bool(np.isfinite(px).all())
+    ok = slice(None) if finite else np.all(np.isfinite(px), axis=1)  # all finite (the usual case): no masking
+    out = np.empty(px.shape) if finite else np.full(px.shape, np.nan)
+    if not finite and not np.any(ok):
         return out
-    if d.size == 0 or not np.any(d):
+    if d.size == 0 or not d.any():
         y = (px[ok, 1] - k[1, 2]) / k[1, 1]
         out[ok, 0] = (px[ok, 0] - k[0, 2] - k[0, 1] * y) / k[0, 0]
         out[ok, 1] = y
@@ -151,10 +166,20 @@ def pixel_rays(
     ``normalise=True`` gives unit vectors; ``False`` gives ``(x/z, y/z, 1)``, whose multiple by a
     depth ``z`` [m] is the camera point at that depth.
     """
-    xy = undistort_pixels(pixels, K, dist)
-    rays = np.column_stack([xy, np.ones(xy.shape[0])])
+    k, d = check_intrinsics(K, dist)
+    return rays_checked(_as_points(pixels, 2, "pixels"), k, d, normalise)
+
+
+def rays_checked(
+    px: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[np.float64], normalise: bool = True
+) -> NDArray[np.float64]:
+    """:func:`pixel_rays` of float (N, 2) pixels with ``k``, ``d`` already checked (:func:`check_intrinsics`)."""
+    xy = undistort_checked(px, k, d)
+    rays = np.empty((xy.shape[0], 3))
+    rays[:, :2] = xy
+    rays[:, 2] = 1.0
     if normalise:
-        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        rays /= np.sqrt(np.add.reduce(rays * rays, axis=1, keepdims=True))  # np.linalg.norm(axis=1), inline
     return rays
 
 

@@ -29,17 +29,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from fusetrack.errors import InputError
 from fusetrack.vision.colour import (
     DEFAULT_BINS,
-    achromatic_hsv,
-    back_project,
+    ColourFrame,
     bhattacharyya,
-    check_image,
+    bhattacharyya_to,
     check_reference,
     colour_confidence,
     colour_histogram,
     shoe_posterior,
-    to_hsv,
 )
 
 
@@ -137,23 +136,24 @@ def find_candidates(
 
 
 def _find(
-    image: ArrayLike, reference: ArrayLike, cfg: ShoeConfig, accept: Callable[[ShoeRegion], bool] | None
+    image: ArrayLike | ColourFrame,
+    reference: ArrayLike,
+    cfg: ShoeConfig,
+    accept: Callable[[ShoeRegion], bool] | None,
 ) -> tuple[list[ShoeRegion], NDArray[np.float64], float]:
     """:func:`find_candidates`, plus the reference part the image can show (sum 1) and its colour confidence."""
     import cv2
 
-    hsv = to_hsv(check_image(image))
+    frame = colour_frame(image, cfg.bins)
     reference = check_reference(reference)
     value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
-    if value:
-        hsv = achromatic_hsv(hsv)  # once per image; every step below is told (prepared=True)
-    table, level, confidence = likelihood_table(hsv, reference, cfg, prepared=value)
+    table, level, confidence = likelihood_table(frame, reference, cfg)
     # Regions are compared with the part of the reference this image can show as shoe (its colours with a
     # posterior ≥ the level): a white upper against a white wall is not seen, its sole is.
     seen = np.where(table >= level, reference, 0.0)
     target = seen if seen.sum() > 0 else reference
-    bp = back_project(hsv, table, scale_to_max=False, prepared=value)
-    binary = _clean((bp >= level - 1e-6).astype(np.uint8), cfg.morph_kernel_px)
+    distance_to_target = bhattacharyya_to(target)
+    binary = _clean(frame.at_least(table, level - 1e-6), cfg.morph_kernel_px)
     # Regions: the outer contours of the binary map (8-connected; cv2.findContours is ~10x faster than labelling
     # every pixel), each filled and cut back to the binary (holes stay holes); the largest max_candidates of
     # min_area_px or more (a textured floor can give hundreds of specks; each candidate costs a histogram).
@@ -162,42 +162,61 @@ def _find(
     out: list[ShoeRegion] = []
     for _, i in rough[: 2 * cfg.max_candidates]:
         u0, v0, w, h = cv2.boundingRect(contours[i])
+        if w * h < cfg.min_area_px:  # fewer pixels than that in its box: too small, whatever its shape
+            continue
         fill = np.zeros((h, w), np.uint8)
         cv2.drawContours(fill, contours, i, 1, -1, offset=(-u0, -v0))
-        sub = (fill & binary[v0 : v0 + h, u0 : u0 + w]).astype(bool)
-        area = int(sub.sum())
+        sub = cv2.bitwise_and(fill, binary[v0 : v0 + h, u0 : u0 + w])
+        area = cv2.countNonZero(sub)
         if area < cfg.min_area_px:
             continue
-        vv, uu = np.nonzero(sub)
-        centroid = np.array([u0 + uu.mean(), v0 + vv.mean()])
-        hist = colour_histogram(hsv[v0 : v0 + h, u0 : u0 + w], sub, cfg.bins, value, prepared=value)
-        dist = bhattacharyya(hist, target)
-        region = ShoeRegion((u0, v0, w, h), sub, area, centroid, hist, dist)
+        m = cv2.moments(sub, binaryImage=True)  # the centroid: first moments / area, exact sums of pixel indices
+        centroid = np.array([u0 + m["m10"] / m["m00"], v0 + m["m01"] / m["m00"]])
+        hist = frame.histogram(value, sub, (u0, v0, w, h))
+        dist = distance_to_target(hist)
+        region = ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist)
         kept = dist < cfg.max_colour_distance and (accept is None or bool(accept(region)))
-        out.append(ShoeRegion(region.bbox, sub, area, region.centroid, hist, dist, kept))
+        out.append(ShoeRegion(region.bbox, region.mask, area, centroid, hist, dist, kept))
         if len(out) == cfg.max_candidates:
             break
     out.sort(key=lambda r: -r.area)
     return out, target / target.sum(), confidence
 
 
+def colour_frame(image: ArrayLike | ColourFrame, bins: int) -> ColourFrame:
+    """``image`` as a :class:`~fusetrack.vision.colour.ColourFrame` of ``bins`` bins: itself when it is one (its
+    bins checked), else made from the BGR (H, W, 3) uint8 image."""
+    if isinstance(image, ColourFrame):
+        if image.bins != bins:
+            raise InputError(f"colour frame: {image.bins} bins, the shoe detector has {bins}")
+        return image
+    return ColourFrame(image, bins)
+
+
 def likelihood_table(
-    hsv: NDArray[np.uint8], reference: NDArray[np.float64], config: ShoeConfig, prepared: bool = False
+    hsv: NDArray[np.uint8] | ColourFrame,
+    reference: NDArray[np.float64],
+    config: ShoeConfig,
+    prepared: bool = False,
 ) -> tuple[NDArray[np.float64], float, float]:
     """The back-projection table of one image (reference's shape, values in [0, 1]), the level a shoe pixel must
     reach on it, and the image's colour confidence (:func:`~fusetrack.vision.colour.colour_confidence`).
 
-    With the background model (``config.background_prior`` > 0): the shoe posterior against this image's own
-    histogram, threshold ``posterior_threshold``. Without: the reference scaled to its fullest bin, threshold
-    ``backproject_threshold`` (the paper's), confidence 1. ``prepared``: ``hsv`` is already
+    ``hsv``: the image in HSV (H, W, 3) uint8, or its :class:`~fusetrack.vision.colour.ColourFrame` (its histogram
+    is made once per frame). With the background model (``config.background_prior`` > 0): the shoe posterior
+    against this image's own histogram, threshold ``posterior_threshold``. Without: the reference scaled to its
+    fullest bin, threshold ``backproject_threshold`` (the paper's), confidence 1. ``prepared``: ``hsv`` is already
     :func:`~fusetrack.vision.colour.achromatic_hsv`.
     """
     ref = reference / reference.sum()
     if config.background_prior <= 0:
         return ref / ref.max(), config.backproject_threshold, 1.0
     value = ref.shape[0] == ref.shape[1] + 1
-    small = np.ascontiguousarray(hsv[::2, ::2])  # the image's colour distribution: every other pixel is plenty
-    img_hist = colour_histogram(small, None, config.bins, value, prepared=prepared)
+    if isinstance(hsv, ColourFrame):
+        img_hist = hsv.image_histogram(value)
+    else:
+        small = np.ascontiguousarray(hsv[::2, ::2])  # the image's colour distribution: every other pixel is plenty
+        img_hist = colour_histogram(small, None, config.bins, value, prepared=prepared)
     post = shoe_posterior(ref, img_hist, config.background_prior)
     return post, config.posterior_threshold, colour_confidence(ref, post, config.posterior_threshold)
 
@@ -207,11 +226,11 @@ def occupied_cells(region: ShoeRegion, cell_px: int, min_fill: float) -> NDArray
     u0, v0, w, h = region.bbox
     r0, c0 = v0 // cell_px, u0 // cell_px
     r1, c1 = (v0 + h - 1) // cell_px + 1, (u0 + w - 1) // cell_px + 1
-    # Paste the mask onto a grid-aligned canvas, then sum per cell with a reshape.
-    canvas = np.zeros(((r1 - r0) * cell_px, (c1 - c0) * cell_px), np.float64)
+    # Paste the mask onto a grid-aligned canvas, then count per cell with a reshape (fill: count / cell area).
+    canvas = np.zeros(((r1 - r0) * cell_px, (c1 - c0) * cell_px), np.uint8)
     dv, du = v0 - r0 * cell_px, u0 - c0 * cell_px
     canvas[dv : dv + h, du : du + w] = region.mask
-    fill = canvas.reshape(r1 - r0, cell_px, c1 - c0, cell_px).mean(axis=(1, 3))
+    fill = canvas.reshape(r1 - r0, cell_px, c1 - c0, cell_px).sum(axis=(1, 3)) / (cell_px * cell_px)
     rows, cols = np.nonzero(fill >= min_fill)
     return np.column_stack([rows + r0, cols + c0]).astype(np.int64)
 
@@ -220,9 +239,17 @@ def contact_cells(cells: NDArray[np.int64]) -> NDArray[np.int64]:
     """(K, 2) (row, column): per column of ``cells`` (M, 2), the lowest occupied cell (largest row)."""
     if len(cells) == 0:
         return cells.reshape(0, 2)
-    cols = np.unique(cells[:, 1])
-    low = np.array([cells[cells[:, 1] == c, 0].max() for c in cols])
-    return np.column_stack([low, cols]).astype(np.int64)
+    order = np.lexsort((cells[:, 0], cells[:, 1]))  # by column, then row: each column's last is its lowest
+    rows, cols = cells[order, 0], cells[order, 1]
+    last = np.append(cols[1:] != cols[:-1], True)
+    return np.column_stack([rows[last], cols[last]]).astype(np.int64)
+
+
+def _unique_cells(cells: NDArray[np.int64]) -> NDArray[np.int64]:
+    """``np.unique(cells, axis=0)`` of (M, 2) non-negative (row, column) indices: sorted by row, then column."""
+    width = int(cells[:, 1].max()) + 1 if len(cells) else 1
+    keys = np.unique(cells[:, 0] * width + cells[:, 1])
+    return np.column_stack([keys // width, keys % width]).astype(np.int64)
 
 
 def lowest_point(contacts: NDArray[np.int64], cell_px: int) -> NDArray[np.float64]:
@@ -288,8 +315,8 @@ def detect_shoes(
         shoes = list(split) if split is not None else [per_region[0], per_region[0]]
     contacts = [contact_cells(s) for s in shoes]
     t = sorted((lowest_point(k, c) for k in contacts), key=lambda p: p[0])
-    all_cells = np.unique(np.vstack(per_region), axis=0)
-    all_contacts = np.unique(np.vstack(contacts), axis=0)
+    all_cells = _unique_cells(np.vstack(per_region))
+    all_contacts = _unique_cells(np.vstack(contacts))
     # Pooled histogram of the kept pixels (each region's histogram weighted by its area).
     areas = np.array([r.area for r in kept], np.float64)
     hist = sum(a * r.histogram for a, r in zip(areas, kept, strict=True)) / areas.sum()
