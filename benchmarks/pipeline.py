@@ -56,54 +56,105 @@ def _rss_mb() -> float:
 
 
 def _vision_timer() -> tuple[dict, object]:
-    """Wrap VisionFrontEnd.push and colour_evidence to add their wall time into the returned dict."""
+    """Wrap VisionFrontEnd.frame, push and colour_evidence, and Tracker.step, to add their wall time into the
+    returned dict (the tracker's camera steps apart: their count and each one's time)."""
+    from fusetrack.filters.base import CAMERA
+    from fusetrack.tracking.tracker import Tracker
     from fusetrack.vision import frontend
 
-    spent = {"vision_s": 0.0, "frames": 0}
+    spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": []}
     cls = frontend.VisionFrontEnd
-    original = (cls.push, cls.colour_evidence)
+    original = {name: getattr(cls, name) for name in ("frame", "push", "colour_evidence")}
+    step = Tracker.step
 
-    def push(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+    def timed(name: str):  # noqa: ANN202
+        def wrapper(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+            t = time.perf_counter()
+            try:
+                return original[name](self, *a, **k)
+            finally:
+                spent["vision_s"] += time.perf_counter() - t
+                spent["frames"] += name == "push"
+        return wrapper
+
+    def tracker_step(self, stamp_ns, laser_pose, detections, colour=None, reporting=None):  # noqa: ANN001, ANN202
         t = time.perf_counter()
         try:
-            return original[0](self, *a, **k)
+            return step(self, stamp_ns, laser_pose, detections, colour, reporting)
         finally:
-            spent["vision_s"] += time.perf_counter() - t
-            spent["frames"] += 1
+            if reporting is not None and list(reporting) == [CAMERA]:
+                spent["camera_steps_s"].append(time.perf_counter() - t)
 
-    def colour(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
-        t = time.perf_counter()
-        try:
-            return original[1](self, *a, **k)
-        finally:
-            spent["vision_s"] += time.perf_counter() - t
-
-    cls.push, cls.colour_evidence = push, colour
+    for name in original:
+        setattr(cls, name, timed(name))
+    Tracker.step = tracker_step
 
     def restore() -> None:
-        cls.push, cls.colour_evidence = original
+        for name, fn in original.items():
+            setattr(cls, name, fn)
+        Tracker.step = step
 
     return spent, restore
 
 
-def _floor_ms(bag: Path, reference: np.ndarray, n: int = 60) -> float:
-    """One cvtColor + one calcBackProject per frame [ms], on the bag's first ``n`` decoded frames."""
+def _floor_ms(bag: Path, reference: np.ndarray, n: int = 60) -> tuple[float, float]:
+    """One cvtColor + one calcBackProject per frame [ms], and one JPEG decode [ms], on the bag's first ``n``
+    frames."""
     import cv2
 
     from fusetrack.io import open_reader
 
-    frames = []
+    frames, jpegs = [], []
     with open_reader(bag) as reader:
         for msg in reader.messages(["/camera/image/compressed"]):
-            frames.append(msg.data.decode().pixels)
-            if len(frames) >= n:
+            jpegs.append(msg.data)
+            if len(jpegs) >= n:
                 break
+    t = time.perf_counter()
+    for jpeg in jpegs:
+        frames.append(jpeg.decode().pixels)
+    decode = (time.perf_counter() - t) / len(jpegs) * 1e3
     ref = reference.astype(np.float32)
     t = time.perf_counter()
     for px in frames:
         hsv = cv2.cvtColor(px, cv2.COLOR_BGR2HSV)
         cv2.calcBackProject([hsv], [0, 1], ref, [0, 180, 0, 256], 1)
-    return (time.perf_counter() - t) / len(frames) * 1e3
+    return (time.perf_counter() - t) / len(frames) * 1e3, decode
+
+
+def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> float:
+    """One FPF step at N = 100 [ms]: predict 1/15 s, update with one camera measurement and the colour evidence of
+    a real frame (the vision front end's, on the bag's first frame), and its estimate, as a tracker's camera step
+    asks of its target's filter."""
+    from fusetrack.filters import make_filter
+    from fusetrack.filters.base import CAMERA, RangeBearing
+    from fusetrack.filters.config import FilterConfig
+    from fusetrack.geometry.se2 import Pose2D
+    from fusetrack.geometry.transform3d import Transform3D
+    from fusetrack.io import open_reader
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
+    from fusetrack.vision.frontend import VisionFrontEnd
+
+    with open_reader(bag) as reader:
+        msgs = {m.topic: m.data for m, _ in zip(reader.messages(["/camera/image/compressed", "/camera/camera_info"]),
+                                                range(4), strict=False)}
+    cfg = SimConfig()
+    fe = VisionFrontEnd(msgs["/camera/camera_info"], camera_mount(cfg), laser_mount_pose2d(cfg), reference)
+    evidence = fe.colour_evidence(fe.frame(msgs["/camera/image/compressed"]), Transform3D.from_pose2d(Pose2D(0, 0, 0))
+                                  @ camera_mount(cfg))
+    f = make_filter("FPF", 100, FilterConfig(), np.random.default_rng(0))
+    f.initialize(np.array([2.0, 0.0, 0.5, 0.0]), np.diag([0.05, 0.05, 0.25, 1.0]), 0)
+    cov = np.diag([0.02**2, 0.02**2])
+    dt = int(1e9 / 15)
+    times = []
+    for k in range(1, n + 1):
+        t = time.perf_counter()
+        f.predict(k * dt)
+        f.update([RangeBearing(CAMERA, np.array([2.0 + 0.5 * k / 15, 0.0]), cov, k * dt)], Pose2D(0, 0, 0), evidence)
+        f.estimate()
+        times.append(time.perf_counter() - t)
+    return float(np.median(times[n // 4 :]) * 1e3)
 
 
 def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
@@ -136,10 +187,13 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
         restore()
     wall = time.perf_counter() - t0
     log_s = (last - first) * 1e-9
+    steps = spent["camera_steps_s"]
     return {"scans": n, "frames": spent["frames"], "log_s": round(log_s, 2), "wall_s": round(wall, 3),
             "x_real_time": round(log_s / wall, 1), "ms_per_scan": round(wall / max(n, 1) * 1e3, 2),
             "vision_ms_per_frame": round(spent["vision_s"] / max(spent["frames"], 1) * 1e3, 2),
-            "vision_share": round(spent["vision_s"] / wall, 3)}
+            "vision_share": round(spent["vision_s"] / wall, 3),
+            "camera_step_ms": round(float(np.median(steps)) * 1e3, 3) if steps else None,
+            "camera_steps_ms_per_log_s": round(sum(steps) * 1e3 / max(log_s, 1e-9), 1)}
 
 
 def speed(tmp: Path, duration_s: float) -> dict:
@@ -153,8 +207,12 @@ def speed(tmp: Path, duration_s: float) -> dict:
     reference = shoe_reference(reader.run.scenario.target.shoe_color, reader.config)
     _fused(bag, "given", reference)  # warm-up: numba kernels
     out = {mode: _fused(bag, mode, reference) for mode in ("laser", "auto", "given")}
-    out["floor_ms_per_frame"] = round(_floor_ms(bag, reference), 3)
-    out["vision_over_floor"] = round(out["given"]["vision_ms_per_frame"] / out["floor_ms_per_frame"], 1)
+    floor, decode = _floor_ms(bag, reference)
+    out["floor_ms_per_frame"] = round(floor, 3)
+    out["decode_ms_per_frame"] = round(decode, 3)
+    out["vision_over_floor"] = round(out["given"]["vision_ms_per_frame"] / floor, 2)
+    out["filter_step_ms"] = round(_filter_step_ms(bag, reference), 4)
+    out["tracker_over_filter"] = round(out["given"]["camera_step_ms"] / out["filter_step_ms"], 2)
     return out
 
 
@@ -198,12 +256,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="short logs (a smoke run)")
+    parser.add_argument("--speed-only", action="store_true", help="skip the one-hour memory run")
     args = parser.parse_args(argv)
     _pin()
     with tempfile.TemporaryDirectory() as tmp:
         fused = speed(Path(tmp), 10.0 if args.quick else 30.0)
-    with tempfile.TemporaryDirectory() as tmp:
-        mem = memory(Path(tmp), 300.0 if args.quick else 3600.0)
+    mem = None
+    if not args.speed_only:
+        with tempfile.TemporaryDirectory() as tmp:
+            mem = memory(Path(tmp), 300.0 if args.quick else 3600.0)
     result = {"fused": fused, "memory": mem, "target_x_real_time": TARGET_X, "target_peak_rss_mb": TARGET_RSS_MB}
     if args.json:
         print(json.dumps(result))
@@ -217,7 +278,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['x_real_time']:>12.1f} {r['ms_per_scan']:>8.2f} {r['vision_ms_per_frame']:>16.2f} "
               f"{r['vision_share']:>13.1%}")
     print(f"floor (one cvtColor + one calcBackProject): {fused['floor_ms_per_frame']:.2f} ms per frame; vision / "
-          f"floor: {fused['vision_over_floor']:.1f}x (issue 10's target: 3x)")
+          f"floor: {fused['vision_over_floor']:.2f}x (issue 10's target: 3x); JPEG decode apart: "
+          f"{fused['decode_ms_per_frame']:.2f} ms per frame")
+    print(f"tracker camera step (given model, median): {fused['given']['camera_step_ms']:.3f} ms; FPF step at N = 100: "
+          f"{fused['filter_step_ms']:.3f} ms; tracker / filter: {fused['tracker_over_filter']:.2f}x (issue 8's target: "
+          f"3x); camera steps {fused['given']['camera_steps_ms_per_log_s']:.0f} ms per second of log")
+    if mem is None:
+        return 0
     print(f"\nmemory over a {mem['log_min']:.0f}-minute simulated log (target: peak RSS at most {TARGET_RSS_MB:g} MB): "
           f"peak {mem['peak_rss_mb']:.0f} MB; RSS by log minute {mem['rss_mb_by_minute']}; tracks.csv "
           f"{mem['tracks_csv_mb']} MB, tracks.mcap {mem['tracks_mcap_mb']} MB; {mem['wall_s']:.0f} s")

@@ -59,7 +59,12 @@ class TrackerWarning(UserWarning):
 
 
 def _positive_definite(c: NDArray[np.float64]) -> bool:
-    return bool(np.allclose(c, c.T) and c[0, 0] > 0.0 and np.linalg.det(c) > 0.0)
+    """Whether a finite (2, 2) ``c`` is symmetric (as ``np.allclose(c, c.T)``: |x − y| ≤ 1e-8 + 1e-5 |y| both ways,
+    written out on the two off-diagonal floats: allclose costs more than the rest of a detection's check) and
+    positive definite."""
+    _, b, c10, _ = c.ravel().tolist()
+    symmetric = abs(b - c10) <= 1e-8 + 1e-5 * abs(c10) and abs(c10 - b) <= 1e-8 + 1e-5 * abs(b)
+    return bool(symmetric and c[0, 0] > 0.0 and np.linalg.det(c) > 0.0)
 
 
 @dataclass(frozen=True)
@@ -540,14 +545,17 @@ class Tracker:
         if len(active) < 2:
             return
         xy = np.array([self._estimate(t).mean[:2] for t in active])
+        # every pair's distance at once (the pairs within merge_distance_m are few; a norm per pair costs more)
+        diff = xy[:, None, :] - xy[None, :, :]
+        near = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) < self.config.merge_distance_m
         drop: set[int] = set()
-        for i in range(len(active)):
-            for j in range(i + 1, len(active)):
-                if i in drop or j in drop or np.linalg.norm(xy[i] - xy[j]) >= self.config.merge_distance_m:
-                    continue
-                a, b = active[i], active[j]
-                rank = [(u.id == self.target_id, u.state == CONFIRMED, -u.born_ns) for u in (a, b)]
-                drop.add(j if rank[0] >= rank[1] else i)
+        for i, j in zip(*np.nonzero(np.triu(near, 1)), strict=True):  # row by row, as a double loop over pairs
+            i, j = int(i), int(j)
+            if i in drop or j in drop:
+                continue
+            a, b = active[i], active[j]
+            rank = [(u.id == self.target_id, u.state == CONFIRMED, -u.born_ns) for u in (a, b)]
+            drop.add(j if rank[0] >= rank[1] else i)
         gone = {id(active[k]) for k in drop}
         self._tracks = [t for t in self._tracks if id(t) not in gone]
 
