@@ -327,6 +327,8 @@ def _colour_evidence(
     s, z_top = cfg.evidence_half_side_m, cfg.evidence_height_m
     corners = np.array([[dx, dy, dz] for dx in (-s, s) for dy in (-s, s) for dz in (0.0, z_top)])  # (8, 3)
     whole: list[NDArray[np.float64]] = []  # the whole image's integral, once a call needs it
+    rotation, translation = cam_T_world.rotation, cam_T_world.translation
+    offsets = corners @ rotation.T  # (8, 3) the corners' offsets from their position, camera axes [m]
 
     def evidence(positions: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
@@ -334,12 +336,13 @@ def _colour_evidence(
         out = np.ones(n)
         if n == 0:
             return out
-        pts = np.zeros((n, 8, 3))
-        pts[:, :, :2] = p[:, None, :] + corners[None, :, :2]
-        pts[:, :, 2] = corners[None, :, 2]
-        uv = project_checked(cam_T_world.transform_points(pts.reshape(-1, 3)), k, d).reshape(n, 8, 2)
-        ok = np.all(np.isfinite(uv), axis=(1, 2))
-        uv = np.where(np.isfinite(uv), uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
+        # The corners in the camera frame: each position's own point (on the floor) plus the corners' offsets,
+        # both rotated once (R (p + c) + t = (R p + t) + R c), then projected in one call.
+        cam = (p @ rotation[:, :2].T + translation)[:, None, :] + offsets[None, :, :]  # (n, 8, 3)
+        uv = project_checked(cam.reshape(-1, 3), k, d).reshape(n, 8, 2)
+        finite = np.isfinite(uv)
+        ok = finite.all(axis=(1, 2))
+        uv = np.where(finite, uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
         u_lo, u_hi = uv[..., 0].min(axis=1), uv[..., 0].max(axis=1)
         v_lo, v_hi = uv[..., 1].min(axis=1), uv[..., 1].max(axis=1)
         full = np.where(ok, (u_hi - u_lo) * (v_hi - v_lo), 0.0)
