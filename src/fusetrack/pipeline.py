@@ -538,6 +538,7 @@ def _camera_step(
     base_pose = laser_pose.compose(laser_in_base.inverse())
     world_T_camera = Transform3D.from_pose2d(base_pose) @ cam.base_T_camera  # type: ignore[operator]
     dets: list[Detection] | None = None
+    colours = None  # the frame's ColourFrame: one colour conversion shared by the detector and the colour evidence
     if cam.vision is None:
         if cam.reference is None:  # --target-shoes auto: learn the shoes once the laser has a target
             target = tracker.target()
@@ -550,7 +551,8 @@ def _camera_step(
                 return None
             candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
                                        cam.setup.vision_config)
-            dets = candidate.push(pixels, laser_pose, frame.stamp_ns)
+            colours = candidate.frame(pixels)  # bin codes only: the same for any reference of these bins
+            dets = candidate.push(colours, laser_pose, frame.stamp_ns)
             agreeing = [d for d in dets if _distance_to(d, laser_pose, target.position) <= AGREE_M]
             if not agreeing:
                 _count(cam, "frames_before_shoe_model")
@@ -565,7 +567,7 @@ def _camera_step(
                 ref = np.asarray(seen, dtype=np.float64) / float(np.sum(seen))
                 candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
                                            cam.setup.vision_config)
-                dets = candidate.push(pixels, laser_pose, frame.stamp_ns)
+                dets = candidate.push(colours, laser_pose, frame.stamp_ns)
             cam.reference, cam.vision = ref, candidate
             cam.stats["learned_reference"] = ref
             cam.stats["reference"] = f"learned at {frame.stamp_ns} ns from track {target.id}"
@@ -579,8 +581,9 @@ def _camera_step(
     vision = cam.vision
     try:
         if dets is None:
-            dets = vision.push(pixels, laser_pose, frame.stamp_ns)  # type: ignore[attr-defined]
-        colour = vision.colour_evidence(pixels, world_T_camera) if tracker.config.use_colour else None  # type: ignore[attr-defined]
+            colours = vision.frame(pixels)  # type: ignore[attr-defined]
+            dets = vision.push(colours, laser_pose, frame.stamp_ns)  # type: ignore[attr-defined]
+        colour = vision.colour_evidence(colours, world_T_camera) if tracker.config.use_colour else None  # type: ignore[attr-defined]
     except InputError as exc:
         _skip_frame(cam, frame, str(exc))
         return None
