@@ -2,7 +2,7 @@
 
 * resampling: the O(N) merges give exactly the indices of ``np.searchsorted(np.cumsum(w), u, "right")``
   for the same uniform draws (the numpy implementation, written out here), ties included;
-* BF: one step equals ``models.sample_motion`` + ``models.measurement_log_likelihood`` + the colour
+* BF: one step equals ``models.motion`` + noise + ``models.measurement_log_likelihood`` + the colour
   likelihood (Eq. 17) with the same normal draws, normalised by log-sum-exp; resampling + the paper's
   diversity step equal ``searchsorted`` indices + ``rng.uniform(μ − kσ, μ + kσ)``;
 * FPF: one step equals the linearised optimal proposal written in *stacked* form (all measurements in
@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from fusetrack.filters import FilterConfig, FilterWarning, PositionMeasurement, RangeBearing, models
-from fusetrack.filters.particle import ParticleFilter
+from fusetrack.filters.particle import ParticleFilter, standard_normals
 from fusetrack.filters.resampling import (
     multinomial,
     residual,
@@ -106,6 +106,15 @@ def _clone_rng(f: ParticleFilter) -> np.random.Generator:
     return rng
 
 
+def _sample_motion(X: np.ndarray, variances: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``models.sample_motion`` with the filters' normals (``standard_normals``, the compiled ziggurat; tested
+    against the normal distribution in ``test_filters_normals.py``) drawn from ``rng`` in the same order."""
+    out = models.motion(X, DT)
+    out += standard_normals(rng, np.empty(out.shape)) * np.sqrt(variances)
+    out[:, 3] = wrap_angle(out[:, 3])
+    return out
+
+
 def _normalised(logw: np.ndarray) -> np.ndarray:
     top = logw.max()
     return logw - (top + math.log(np.exp(logw - top).sum()))
@@ -136,7 +145,7 @@ def _folded(Y: np.ndarray) -> np.ndarray:
     return Y
 
 
-@pytest.mark.parametrize("n", [300, 3000, 10_000])  # 10⁴ ≥ _KERNEL_NORMALS_MIN_N: the kernel draws the normals
+@pytest.mark.parametrize("n", [300, 3000, 10_000])
 def test_bootstrap_step_equals_sample_motion_and_likelihoods(n: int) -> None:
     f = _filter("bootstrap", n, NO_RESAMPLING)
     X, lw, rng = f.particles.copy(), f.log_weights.copy(), _clone_rng(f)
@@ -145,7 +154,7 @@ def test_bootstrap_step_equals_sample_motion_and_likelihoods(n: int) -> None:
     with pytest.warns(FilterWarning, match="1 non-finite Bhattacharyya"):
         f.update(meas, POSE, _colour)
     prep = models.prepare_measurements(meas, NO_RESAMPLING, None)
-    Y = _folded(models.sample_motion(X, DT, NO_RESAMPLING.process_variances(DT), rng))
+    Y = _folded(_sample_motion(X, NO_RESAMPLING.process_variances(DT), rng))
     d = _colour(Y[:, :2])
     d[~np.isfinite(d)] = 1.0
     ref = _normalised(lw + models.measurement_log_likelihood(prep, Y, pose) + models.colour_log_likelihood(d, 0.2))
@@ -188,7 +197,7 @@ def _fpf_reference(X, meas, config, rng, ratio):
     cov = (np.eye(2) - K @ J) @ Q
     cov = 0.5 * (cov + cov.transpose(0, 2, 1))
     L = np.linalg.cholesky(cov)
-    e = rng.standard_normal((n, 4))
+    e = standard_normals(rng, np.empty((n, 4)))
     Y = np.empty_like(X)
     Y[:, :2] = mu + np.einsum("nij,nj->ni", L, e[:, :2])
     Y[:, 2] = F[:, 2] + math.sqrt(q[2]) * e[:, 2]
@@ -208,7 +217,7 @@ def _fpf_reference(X, meas, config, rng, ratio):
     return Y, lik + prior - proposal, prep
 
 
-@pytest.mark.parametrize("n", [300, 3000, 10_000])  # 10⁴: the kernel draws the normals from the Generator
+@pytest.mark.parametrize("n", [300, 3000, 10_000])
 @pytest.mark.parametrize("form", ["ratio", "predictive"])
 def test_fpf_step_equals_the_stacked_optimal_proposal(n: int, form: str) -> None:
     config = FilterConfig(n_threshold_fraction=1e-9, weight_form=form)
@@ -238,7 +247,7 @@ def test_resampling_and_diversity_step_equal_their_numpy_form(scheme: str) -> No
     f.update(meas, POSE)
     assert f.n_resampled == 1  # a 5 cm laser fix on a 30 cm prior: N_eff ≪ N/2
     prep = models.prepare_measurements(meas, config, None)
-    Y = _folded(models.sample_motion(X, DT, config.process_variances(DT), rng))
+    Y = _folded(_sample_motion(X, config.process_variances(DT), rng))
     w = np.exp(_normalised(lw + models.measurement_log_likelihood(prep, Y, pose)))
     # the σ floor: the one-step posterior spread (Q⁻¹ + Aᵀ R⁻¹ A)⁻¹ at the predicted (moved) cloud's mean position
     Q = np.diag(config.process_variances(DT)[:2])

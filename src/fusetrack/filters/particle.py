@@ -84,15 +84,10 @@ from fusetrack.geometry.se2 import Pose2D, wrap_angle
 _MIN_SPREAD = 1e-3  # [m] floor of the diversity step's per-axis σ
 _NO_COLOUR = np.zeros(0)  # "no colour evidence" for the normalisation kernel
 _NO_UNIFORMS = np.zeros((0, 2))  # "no diversity step" for the resampling kernel
+_ZIGGURAT: list = [None, None, None]  # the ziggurat's tables (kn, wn, fn), set with the kernels
 #: From this many particles on, the weights' exp runs as numpy's vectorised ufunc (≈ 2x faster a
 #: particle than a compiled scalar loop, but ≈ 2 µs of call overhead).
 _NUMPY_EXP_MIN_N = 1024
-#: From this many particles on, the move kernels draw their (N, 4) standard normals from the Generator themselves
-#: (the same numbers; the block is not written and read back, and numba's ziggurat is ≈ 15 % faster than
-#: numpy's call), below it numpy fills the block: handing a Generator to numba costs ≈ 20-60 µs a call, which
-#: the saving (≈ 10-15 ns a particle) repays from a few thousand particles on.
-_KERNEL_NORMALS_MIN_N = 8192
-
 
 @functools.cache
 def _kernels() -> SimpleNamespace:
@@ -102,7 +97,28 @@ def _kernels() -> SimpleNamespace:
         from fusetrack.filters import particle_kernels
     except ImportError as exc:  # pragma: no cover - numba is a declared dependency
         raise MissingDependencyError("the particle filters need numba: pip install 'numba>=0.59'") from exc
+    _ZIGGURAT[:] = particle_kernels.ziggurat_tables()
     return particle_kernels.compiled()
+
+
+def standard_normals(rng: np.random.Generator, out: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Fill ``out`` (any shape, C-contiguous float64) with standard normals from ``rng``'s bit generator, by the
+    compiled ziggurat (:func:`fusetrack.filters.particle_kernels._fill_normals`, 32 random bits a normal); returns
+    ``out``.
+
+    The move's noise of every particle filter: ≈ 4× faster than ``rng.standard_normal`` here (which spends ≈ 11 ns
+    a normal in per-value calls through the bit generator), from the same stream, so a seed reproduces a run.
+    Each call takes ⌈K/2⌉ + ⌊K/16⌋ + 64 64-bit words for K normals (the ≈ 1.5 % rejected candidates draw
+    from the words past ⌈K/2⌉; in the rare case they run out, more words are drawn).
+    """
+    flat = out.reshape(-1)
+    kern = _kernels()
+    bits = rng.bit_generator
+    k, total = 0, flat.size
+    while k < total:
+        m = total - k
+        k = kern.fill_normals(bits.random_raw((m + 1) // 2 + m // 16 + 64), flat, k, *_ZIGGURAT)
+    return out
 
 
 def weighted_moments(
@@ -238,14 +254,13 @@ class ParticleFilter(PersonFilter):
         self._ratio = config.weight_form == "ratio"
         self._sigma_b = float(config.sigma_b)
         self._cnorm = math.log(math.sqrt(2.0 * math.pi) * self._sigma_b)  # log(√(2π)σ_B) of Eq. 17
-        self._eps = np.empty((self.n, 4))  # the standard normals of one move (below _KERNEL_NORMALS_MIN_N)
+        self._eps = np.empty((self.n, 4))  # the standard normals of one move (standard_normals)
         self._w = np.empty(self.n)  # normalised weights
         self._idx = np.empty(self.n, dtype=np.int64)  # resampling indices
         self._r = np.empty(self.n if config.resampling == "stratified" else 1)  # resampling uniforms
         self._u = np.empty((self.n, 2))  # the diversity step's uniforms
         self._fxy = np.empty((2, self.n))  # [m] f(X)'s positions
-        self._dxy = np.empty((2, self.n))  # [m] positions − the laser's, rows contiguous for np.arctan2
-        self._bearing = np.empty(self.n)  # [rad] atan2 of _dxy (world frame)
+        self._dxy = np.empty((2, self.n))  # [m] positions − the laser's (rows contiguous)
         self._w.fill(1.0 / self.n)
         # recovery (config.recovery): consecutive updates whose every measurement failed the innovation gate
         self._misses = 0
@@ -307,28 +322,25 @@ class ParticleFilter(PersonFilter):
         dt = self._take_dt()
         X = self.particles
         logw = self.log_weights
-        dxy, bearing = self._dxy, self._bearing
+        dxy = self._dxy
         weigh = m > 0  # add log p(Z | X) at the (new) particles below
         sym = False  # R's off-diagonal as models.gaussian_logpdf_2d takes it (the FPF symmetrises it)
         q0, q1 = self._q2[0] * dt, self._q2[1] * dt  # [m²] Σ_P(dt) of the position
         if dt > 0.0:
             out = np.empty((self.n, 4))
-            eps, draw = self._eps, self.rng if self.n >= _KERNEL_NORMALS_MIN_N else None
-            if draw is None:
-                self.rng.standard_normal(out=eps)
+            eps = standard_normals(self.rng, self._eps)  # drawn up front: a recovery below skips the move
             if self.proposal == "optimal" and m > 0:
                 kern.motion_offsets(X, dt, xl, yl, self._fxy, dxy)
                 # the innovation test on f(X′) + Σ_P before the move (the FPF's proposal needs f(X′) anyway)
                 if self._lost(kern.gate(self._fxy[0], self._fxy[1], self._w, q0, q1, q0, q1, prep.kinds, prep.z,
-                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt, skips_move=draw is not None):
+                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
                     return
-                np.arctan2(dxy[1], dxy[0], out=bearing)  # the bearings of f(X′), for the linearisation
-                kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, eps, draw, self._ratio,
-                              self._fxy, dxy, bearing, out, logw)
+                kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, eps, self._ratio,
+                              self._fxy, dxy, out, logw)
                 weigh = self._ratio  # the predictive weight is complete without it
                 sym = True
             else:  # the bootstrap filter, or no measurement: the motion prior is the proposal
-                kern.bf_move(X, dt, self._q2, xl, yl, eps, draw, out, dxy)
+                kern.bf_move(X, dt, self._q2, xl, yl, eps, out, dxy)
                 # the moved particles are draws of f(X′) + noise: their moments hold Σ_P already
                 if m > 0 and self._lost(kern.gate(out[:, 0], out[:, 1], self._w, 0.0, 0.0, q0, q1, prep.kinds,
                                                   prep.z, prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
@@ -366,21 +378,15 @@ class ParticleFilter(PersonFilter):
             self._resample(n_eff, w)
 
     def _lost(self, gate: tuple[float, float, float], prep: models.PreparedMeasurements, xl: float, yl: float,
-              tl: float, dt: float, skips_move: bool = False) -> bool:
+              tl: float, dt: float) -> bool:
         """Book the innovation test ``gate`` = (min d², proposal var_x, var_y) of :func:`_gate`; after
-        ``recovery_misses`` failed updates in a row re-initialise on the measurements and return True.
-
-        ``skips_move``: the test runs before the move (the FPF), which draws the move's (N, 4) normals itself; a
-        recovery skips the move, so those normals are drawn (and dropped) first, keeping the Generator's stream
-        what it is when the normals are drawn up front (a seed gives the same run either way)."""
+        ``recovery_misses`` failed updates in a row re-initialise on the measurements and return True."""
         d2, pvx, pvy = gate
         if dt > 0.0:
             self._spread_floor = max(math.sqrt(0.5 * (pvx + pvy)), _MIN_SPREAD)
         self._misses = self._misses + 1 if d2 > self._gate_d2 else 0
         if not (self.config.recovery and self._misses >= self.config.recovery_misses):
             return False
-        if skips_move:
-            self.rng.standard_normal(out=self._eps)
         self._recover(prep, np.array([xl, yl, tl]), dt,
                       f"lost the target: {self._misses} updates in a row outside the "
                       f"{self.config.recovery_gate_probability:.1%} innovation gate (d² = {d2:.0f})")

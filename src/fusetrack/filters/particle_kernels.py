@@ -38,12 +38,193 @@ def _wrap(a):  # noqa: ANN001, ANN202 - numba helper, compiled inline below
     return a
 
 
+# fdlibm's kernels (__kernel_sin, __kernel_cos, |r| ≤ π/4, < 1 ulp) and its 33 + 53-bit split of π/2
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+_PIO2_1, _PIO2_1T = 1.57079632673412561417e00, 6.07710050650619224932e-11
+_TWO_OVER_PI = 2.0 / math.pi
+_SINCOS_MAX = 1e5  # [rad] beyond this the two-part reduction loses bits: libm's sin, cos instead
+
+
+def _sincos(a):  # noqa: ANN001, ANN202 - numba helper, compiled inline below
+    """(sin a, cos a) for an angle a [rad], to within ~1 ulp of libm's: a = k·π/2 + r with |r| ≤ π/4 (two-part
+    Cody-Waite reduction), fdlibm's polynomials for sin r and cos r, and the quadrant k mod 4 chosen by
+    selects, not branches. One polynomial pair instead of two libm calls (each with its own reduction); for
+    |a| > 10⁵ (never a heading here) libm's."""
+    if not abs(a) <= _SINCOS_MAX:
+        return math.sin(a), math.cos(a)
+    k = math.floor(a * _TWO_OVER_PI + 0.5)
+    r = (a - k * _PIO2_1) - k * _PIO2_1T
+    z = r * r
+    sr = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    cr = w + (((1.0 - w) - hz) + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6))))))
+    q = np.int64(k) & 3
+    odd = q & 1
+    s = cr if odd else sr
+    c = sr if odd else cr
+    s = -s if q & 2 else s
+    c = -c if (q + 1) & 2 else c
+    return s, c
+
+
+# atan t = t − t³/3 + t⁵/5 − … to t¹⁹ for |t| ≤ 1/8: the first term left out, t²¹/21, is < 10⁻²⁰·|t|
+_ATAN_SMALL = 0.125
+
+
+def _small_angle(y, x):  # noqa: ANN001, ANN202 - numba helper, compiled inline below
+    """atan2(y, x) [rad] in (−π, π]: a degree-19 odd polynomial of t = y/x when x > 0 and |t| ≤ 1/8 (an angle
+    within ±7°, within the last bits of libm's), libm's ``atan2`` otherwise. For the bearing residuals of
+    particles near the measurement, which are nearly all of them."""
+    if x > 0.0:
+        t = y / x
+        if abs(t) <= _ATAN_SMALL:
+            z = t * t
+            p = (-1.0 / 19.0) * z + 1.0 / 17.0
+            p = p * z - 1.0 / 15.0
+            p = p * z + 1.0 / 13.0
+            p = p * z - 1.0 / 11.0
+            p = p * z + 1.0 / 9.0
+            p = p * z - 1.0 / 7.0
+            p = p * z + 1.0 / 5.0
+            p = p * z - 1.0 / 3.0
+            return t + t * z * p
+    return math.atan2(y, x)
+
+
 # Compiled here, where the module is defined: numba resolves a kernel's globals when it compiles it, so the
 # helpers the kernels call must already be compiled functions (this module is imported on first use only).
 _wrap = numba.njit(inline="always", error_model="numpy")(_wrap)
+_sincos = numba.njit(inline="always", error_model="numpy")(_sincos)
+_small_angle = numba.njit(inline="always", error_model="numpy")(_small_angle)
 #: The systematic / stratified merge of :mod:`fusetrack.filters.resampling` (compiled), so that
 #: :func:`_resample_into` draws exactly the indices ``resampling`` would.
 _strata_merge = resampling._kernels().strata_merge
+
+
+#: The ziggurat of :func:`_fill_normals` (Marsaglia & Tsang 2000, "The ziggurat method for generating random
+#: variables", J. Stat. Softw. 5(8)): 256 layers of equal area ZIG_V under f(x) = exp(−x²/2), the base layer with
+#: the tail beyond ZIG_R. Each normal takes 32 random bits: 8 for the layer, 1 for the sign, 23 for the
+#: magnitude (a float32's mantissa; the values' granularity is ≤ 4·10⁻⁷).
+ZIG_R = 3.6541528853610088
+ZIG_V = 0.00492867323399
+_ZIG_M = float(1 << 23)
+
+
+def ziggurat_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(kn (256,) int64 acceptance thresholds, wn (256,) layer widths / 2²³, fn (256,) f at the layer edges),
+    Marsaglia & Tsang's ``zigset`` for 256 layers and 23 magnitude bits: layer i ≥ 1 spans x ∈ [0, x_i] and
+    y ∈ [f(x_i), f(x_{i−1})] (x_255 = ZIG_R, x_0 = 0), layer 0 is the base strip plus the tail."""
+    kn = np.zeros(256, dtype=np.int64)
+    wn = np.zeros(256)
+    fn = np.zeros(256)
+    dn = tn = ZIG_R
+    q = ZIG_V / math.exp(-0.5 * dn * dn)
+    kn[0] = int(dn / q * _ZIG_M)
+    wn[0] = q / _ZIG_M
+    wn[255] = dn / _ZIG_M
+    fn[0] = 1.0
+    fn[255] = math.exp(-0.5 * dn * dn)
+    for i in range(254, 0, -1):
+        dn = math.sqrt(-2.0 * math.log(ZIG_V / dn + math.exp(-0.5 * dn * dn)))
+        kn[i + 1] = int(dn / tn * _ZIG_M)
+        tn = dn
+        fn[i] = math.exp(-0.5 * dn * dn)
+        wn[i] = dn / _ZIG_M
+    return kn, wn, fn
+
+
+_ZIG_KN, _ZIG_WN, _ZIG_FN = ziggurat_tables()
+_U53 = 1.0 / 9007199254740992.0  # 2⁻⁵³
+
+
+def _zig_slow(b, raw, spare, kn, wn, fn):  # noqa: ANN001, ANN202 - numba helper
+    """The ziggurat's rare path for a rejected 32-bit candidate b: a wedge test or the tail beyond ZIG_R, then new
+    candidates (Marsaglia & Tsang's ``nfix``), one word of ``raw`` from index ``spare`` on for each uniform and
+    each new candidate. Returns (x, next spare), or (NaN, spare) when ``raw`` ran out."""
+    nraw = raw.shape[0]
+    i = np.int64(b & np.uint64(255))
+    neg = (b >> np.uint64(8)) & np.uint64(1)
+    u = np.int64(b >> np.uint64(9))
+    while True:
+        if i == 0:  # the tail x > R: Marsaglia's exponential rejection
+            while True:
+                if spare + 2 > nraw:
+                    return math.nan, spare
+                u1 = (np.float64(raw[spare] >> np.uint64(11)) + 0.5) * _U53
+                u2 = (np.float64(raw[spare + 1] >> np.uint64(11)) + 0.5) * _U53
+                spare += 2
+                xx = -math.log(u1) / ZIG_R
+                yy = -math.log(u2)
+                if yy + yy > xx * xx:
+                    break
+            x = ZIG_R + xx
+            break
+        x = u * wn[i]
+        if spare + 2 > nraw:
+            return math.nan, spare
+        u1 = (np.float64(raw[spare] >> np.uint64(11)) + 0.5) * _U53
+        if fn[i] + u1 * (fn[i - 1] - fn[i]) < math.exp(-0.5 * x * x):
+            spare += 1
+            break
+        b = raw[spare + 1] & np.uint64(0xFFFFFFFF)  # a new candidate
+        spare += 2
+        i = np.int64(b & np.uint64(255))
+        neg = (b >> np.uint64(8)) & np.uint64(1)
+        u = np.int64(b >> np.uint64(9))
+        if u < kn[i]:
+            x = u * wn[i]
+            break
+    return (-x if neg else x), spare
+
+
+_zig_slow = numba.njit(error_model="numpy")(_zig_slow)
+
+
+def _fill_normals(raw, out, k0, kn, wn, fn):  # noqa: ANN001 - numba kernel
+    """Standard normals out[k0:] (float64, flat) from the raw 64-bit words ``raw`` (uint64) of a bit generator,
+    by the ziggurat (tables from :func:`ziggurat_tables`). Returns the index reached: len(out) when done, less
+    when ``raw`` ran out (then call again from there with fresh words).
+
+    Normal k0 + j takes the 32-bit half j % 2 of raw[j // 2]; the main pass (≈ 98.5 % of the candidates
+    accepted: a table look-up, a compare and a multiply) writes them all and lists the rejected ones, which
+    are then resolved in order (:func:`_zig_slow`) from the words after the first ⌈(len(out) − k0)/2⌉.
+    """
+    n = out.shape[0]
+    main = (n - k0 + 1) // 2
+    if main > raw.shape[0]:
+        return k0
+    rej = np.empty(n - k0, dtype=np.int64)
+    nrej = 0
+    lo = np.uint64(0xFFFFFFFF)
+    for j in range(main):
+        word = raw[j]
+        for h in range(2):
+            k = k0 + 2 * j + h
+            if k < n:
+                b = (word & lo) if h == 0 else (word >> np.uint64(32))
+                i = b & np.uint64(255)
+                u = np.int64(b >> np.uint64(9))
+                x = u * wn[i]
+                # the sign without a branch (a coin flip mispredicts half the time): x·(1 − 2·bit 8)
+                out[k] = x - 2.0 * np.float64((b >> np.uint64(8)) & np.uint64(1)) * x
+                if u >= kn[i]:
+                    rej[nrej] = k
+                    nrej += 1
+    spare = main
+    for r in range(nrej):
+        k = rej[r]
+        j = k - k0
+        word = raw[j >> 1]
+        b = (word >> np.uint64(32)) if j & 1 else (word & lo)
+        x, spare = _zig_slow(b, raw, spare, kn, wn, fn)
+        if x != x:
+            return k
+        out[k] = x
+    return n
 
 
 def _motion_offsets(X, dt, xl, yl, fxy, dxy):  # noqa: ANN001 - numba kernel
@@ -54,25 +235,26 @@ def _motion_offsets(X, dt, xl, yl, fxy, dxy):  # noqa: ANN001 - numba kernel
     """
     for i in range(X.shape[0]):
         vdt = X[i, 2] * dt
-        phi = X[i, 3]
-        fx = X[i, 0] + vdt * math.cos(phi)
-        fy = X[i, 1] + vdt * math.sin(phi)
+        sn, cs = _sincos(X[i, 3])
+        fx = X[i, 0] + vdt * cs
+        fy = X[i, 1] + vdt * sn
         fxy[0, i] = fx
         fxy[1, i] = fy
         dxy[0, i] = fx - xl
         dxy[1, i] = fy - yl
 
 
-def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, fb, out, logw):  # noqa: ANN001 - numba kernel
+def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, ratio, fxy, dxy, out, logw):  # noqa: ANN001 - numba kernel
     """Draw every particle from the linearised optimal proposal and add its log weight increment.
 
     X (N, 4) at t−1; dt [s]; q2 (4,) process variances per second (Σ_P(dt) = diag(q2)·dt); kinds (M,),
     zs (M, 2), Rs (M, 2, 2) (validated SPD); the laser pose xl, yl [m], tl [rad] (world frame); the (N, 4)
-    standard normals ε: ``eps``, or drawn here from ``rng`` when it is not None (see :func:`_bf_move`); ratio:
-    True = p(Z|X)p(X|X′)/q(X), False = N(Z; H(f), S); fxy, dxy (2, N) and fb (N,) = atan2(dxy[1], dxy[0])
-    from :func:`_motion_offsets` at X. Writes out (N, 4) (must not alias X; its v folded to ≥ 0 as in
-    :func:`_bf_move`, which leaves every weight unchanged: they depend on
-    the position only) and adds to logw (N,): the predictive weight, or, for ratio, log p(X|X′) − log q(X) only —
+    standard normals ε ``eps`` (from :func:`fusetrack.filters.particle.standard_normals`); ratio:
+    True = p(Z|X)p(X|X′)/q(X), False = N(Z; H(f), S); fxy, dxy (2, N) from :func:`_motion_offsets` at X.
+    The bearing residual z_b − H_b(f) is the angle from f's direction to the measured one (as in
+    :func:`_add_loglik`), so no atan2 of f's bearing is needed. Writes out (N, 4) (must not alias X; its v
+    folded to ≥ 0 as in :func:`_bf_move`, which leaves every weight unchanged: they depend on the position
+    only) and adds to logw (N,): the predictive weight, or, for ratio, log p(X|X′) − log q(X) only —
     :func:`_add_loglik` then adds log p(Z|X) at the drawn particles, whose offsets from the laser this
     kernel writes into dxy.
 
@@ -92,15 +274,20 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, f
     r00 = np.empty(m)
     r01 = np.empty(m)
     r11 = np.empty(m)
+    ca = np.empty(m)  # the measured bearing's direction in the world, (cos, sin)(z_b + θ_L)
+    sa = np.empty(m)
     for j in range(m):
         rb = rb or kinds[j] == 0
+        ca[j] = math.cos(zs[j, 1] + tl)
+        sa[j] = math.sin(zs[j, 1] + tl)
         r00[j] = Rs[j, 0, 0]
         r01[j] = 0.5 * (Rs[j, 0, 1] + Rs[j, 1, 0])
         r11[j] = Rs[j, 1, 1]
     # log p(X|X′) − log q(X) = −½|δ|²/q + ½|e|² + log(l00 l11) − ½ log(q0 q1): the 2π terms cancel
     half_log_q = 0.5 * math.log(q0 * q1)
     h0 = 0.0
-    h1 = 0.0
+    dx = 0.0
+    dy = 0.0
     a00 = 1.0
     a01 = 0.0
     a10 = 0.0
@@ -116,7 +303,6 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, f
             r2 = max(dx * dx + dy * dy, _MIN_RANGE2)
             r = math.sqrt(r2)
             h0 = r
-            h1 = fb[i] - tl
             a00 = dx / r
             a01 = dy / r
             a10 = -dy / r2
@@ -134,7 +320,8 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, f
                 c10 = a10
                 c11 = a11
                 g0 = h0
-                g1 = h1
+                g1 = 0.0
+                z1 = _small_angle(sa[j] * dx - ca[j] * dy, ca[j] * dx + sa[j] * dy)  # wrap(z_b − H_b(f))
             else:
                 c00 = 1.0
                 c01 = 0.0
@@ -142,11 +329,12 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, f
                 c11 = 1.0
                 g0 = fx
                 g1 = fy
+                z1 = zs[j, 1]
             # the linearised model at the fixed point f: z ≈ H(f) + A (p − f)
             ex = mx - fx
             ey = my - fy
             y0 = zs[j, 0] - (g0 + c00 * ex + c01 * ey)
-            y1 = zs[j, 1] - (g1 + c10 * ex + c11 * ey)
+            y1 = z1 - (g1 + c10 * ex + c11 * ey)
             if kinds[j] == 0:
                 y1 = _wrap(y1)
             b00 = p00 * c00 + p01 * c01  # B = P Aᵀ
@@ -176,16 +364,10 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, f
         l10 = p01 / l00
         l11sq = max(p11 - l10 * l10, _TINY_VAR)
         l11 = math.sqrt(l11sq)
-        if rng is None:
-            e0 = eps[i, 0]
-            e1 = eps[i, 1]
-            e2 = eps[i, 2]
-            e3 = eps[i, 3]
-        else:
-            e0 = rng.standard_normal()
-            e1 = rng.standard_normal()
-            e2 = rng.standard_normal()
-            e3 = rng.standard_normal()
+        e0 = eps[i, 0]
+        e1 = eps[i, 1]
+        e2 = eps[i, 2]
+        e3 = eps[i, 3]
         nx = mx + l00 * e0
         ny = my + l10 * e0 + l11 * e1
         out[i, 0] = nx
@@ -210,39 +392,29 @@ def _fpf_move(X, dt, q2, kinds, zs, Rs, xl, yl, tl, eps, rng, ratio, fxy, dxy, f
         logw[i] += lratio - half_log_q
 
 
-def _bf_move(X, dt, q2, xl, yl, eps, rng, out, dxy):  # noqa: ANN001 - numba kernel
+def _bf_move(X, dt, q2, xl, yl, eps, out, dxy):  # noqa: ANN001 - numba kernel
     """Bootstrap move: out = f(X) + √(q2·dt)·ε, a draw from the motion prior (Eq. 10), heading wrapped,
     v folded to ≥ 0 ((v, φ) → (−v, φ + π) for v < 0, the same motion).
 
     X (N, 4) at t−1; dt [s]; q2 (4,) process variances per second; the laser position xl, yl [m]; ε the
-    standard normals: ``eps`` (N, 4) drawn by the caller, or, when ``rng`` (the filter's
-    ``numpy.random.Generator``) is given instead of None, drawn here particle by particle in the order
-    ``rng.standard_normal(out=eps)`` fills an (N, 4) array (numba's ``Generator.standard_normal`` runs numpy's
-    ziggurat on the same bit generator: the same numbers, the same state afterwards; the block is then never
-    written and read back, but passing a Generator costs ≈ 20-60 µs a call, so it pays for large N only). numba
-    compiles the two forms apart (a None argument prunes its branch). Writes out (N, 4) and dxy (2, N) = out's
-    position − the laser's [m] (for :func:`_add_loglik`).
+    standard normals ``eps`` (N, 4) (from :func:`fusetrack.filters.particle.standard_normals`). Writes out (N, 4)
+    and dxy (2, N) = out's position − the laser's [m] (for :func:`_add_loglik`).
     """
     s0 = math.sqrt(q2[0] * dt)
     s1 = math.sqrt(q2[1] * dt)
     s2 = math.sqrt(q2[2] * dt)
     s3 = math.sqrt(q2[3] * dt)
     for i in range(X.shape[0]):
-        if rng is None:
-            e0 = eps[i, 0]
-            e1 = eps[i, 1]
-            e2 = eps[i, 2]
-            e3 = eps[i, 3]
-        else:
-            e0 = rng.standard_normal()
-            e1 = rng.standard_normal()
-            e2 = rng.standard_normal()
-            e3 = rng.standard_normal()
+        e0 = eps[i, 0]
+        e1 = eps[i, 1]
+        e2 = eps[i, 2]
+        e3 = eps[i, 3]
         v = X[i, 2]
         phi = X[i, 3]
         vdt = v * dt
-        nx = X[i, 0] + vdt * math.cos(phi) + s0 * e0
-        ny = X[i, 1] + vdt * math.sin(phi) + s1 * e1
+        sn, cs = _sincos(phi)
+        nx = X[i, 0] + vdt * cs + s0 * e0
+        ny = X[i, 1] + vdt * sn + s1 * e1
         out[i, 0] = nx
         out[i, 1] = ny
         nv = v + s2 * e2
@@ -372,9 +544,13 @@ def _add_loglik(P, dxy, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba k
     ia = np.empty(m)
     ib = np.empty(m)
     ic = np.empty(m)
+    ca = np.empty(m)  # the measured bearing's direction in the world, (cos, sin)(z_b + θ_L)
+    sa = np.empty(m)
     const = 0.0
     for j in range(m):
         rb = rb or kinds[j] == 0
+        ca[j] = math.cos(zs[j, 1] + tl)
+        sa[j] = math.sin(zs[j, 1] + tl)
         a = Rs[j, 0, 0]
         b = 0.5 * (Rs[j, 0, 1] + Rs[j, 1, 0]) if sym else Rs[j, 0, 1]
         c = Rs[j, 1, 1]
@@ -384,18 +560,21 @@ def _add_loglik(P, dxy, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba k
         ic[j] = c / det
         const += -0.5 * math.log(det) - _LOG_2PI
     nr = 0.0
-    nb = 0.0
     for i in range(P.shape[0]):
+        dx = 0.0
+        dy = 0.0
         if rb:
             dx = dxy[0, i]
             dy = dxy[1, i]
             nr = math.sqrt(dx * dx + dy * dy)
-            nb = math.atan2(dy, dx) - tl
         quad = 0.0
         for j in range(m):
             if kinds[j] == 0:
                 d0 = zs[j, 0] - nr
-                d1 = _wrap(zs[j, 1] - nb)
+                # the bearing residual wrap(z_b − (atan2(dy, dx) − θ_L)) is the angle from the particle's
+                # direction to the measured one: atan2 of their cross and dot products, a small angle for
+                # every particle near the measurement (a polynomial, not libm's atan2)
+                d1 = _small_angle(sa[j] * dx - ca[j] * dy, ca[j] * dx + sa[j] * dy)
             else:
                 d0 = zs[j, 0] - P[i, 0]
                 d1 = zs[j, 1] - P[i, 1]
@@ -525,6 +704,7 @@ def compiled() -> SimpleNamespace:
     return SimpleNamespace(
         **vars(jit_kernels("the particle filters", fast, motion_offsets=_motion_offsets, fpf_move=_fpf_move,
                            bf_move=_bf_move, gate=_gate)),
-        **vars(jit_kernels("the particle filters", add_loglik=_add_loglik, colour_top=_colour_top,
+        **vars(jit_kernels("the particle filters", fill_normals=_fill_normals, add_loglik=_add_loglik,
+                           colour_top=_colour_top,
                            normalise=_normalise, resample_into=_resample_into)),
     )
