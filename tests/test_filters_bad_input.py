@@ -92,8 +92,10 @@ def test_ten_second_gap_is_bounded_and_reacquired(name: str) -> None:
                   RangeBearing("camera", z + rng.standard_normal(2) * np.sqrt(np.diag(RC)), RC)], POSE)
     e = f.estimate()
     assert _finite(e)
-    # [m] measured 0.027-0.034 (VPF, camera only: 0.063); the laser's cross-range σ here is 2.1 cm
-    assert np.hypot(*(e.mean[:2] - p)) < (0.1 if name == "VPF" else 0.05)
+    # [m] measured over 40 filter seeds (this measurement noise): FPF, LPF, BF 0.029-0.034 mean, ≤ 0.048 (BF 0.067)
+    # max; the laser's cross-range σ here is 2.1 cm. VPF (camera only, cross-range σ 19 cm at 5.4 m): median
+    # 0.068-0.079, 90 % quantile 0.12-0.14, so one seed is checked against that quantile
+    assert np.hypot(*(e.mean[:2] - p)) < (0.14 if name == "VPF" else 0.05)
 
 
 @pytest.mark.parametrize("name", FILTER_NAMES)

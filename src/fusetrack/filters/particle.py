@@ -324,6 +324,8 @@ class ParticleFilter(PersonFilter):
         logw = self.log_weights
         dxy = self._dxy
         weigh = m > 0  # add log p(Z | X) at the (new) particles below
+        lik_done = False  # log p(Z | X) added, and top its largest log weight, in the move (the BF)
+        top = -math.inf
         sym = False  # R's off-diagonal as models.gaussian_logpdf_2d takes it (the FPF symmetrises it)
         q0, q1 = self._q2[0] * dt, self._q2[1] * dt  # [m²] Σ_P(dt) of the position
         if dt > 0.0:
@@ -339,12 +341,17 @@ class ParticleFilter(PersonFilter):
                               self._fxy, dxy, out, logw)
                 weigh = self._ratio  # the predictive weight is complete without it
                 sym = True
-            else:  # the bootstrap filter, or no measurement: the motion prior is the proposal
-                kern.bf_move(X, dt, self._q2, xl, yl, eps, out, dxy)
-                # the moved particles are draws of f(X′) + noise: their moments hold Σ_P already
-                if m > 0 and self._lost(kern.gate(out[:, 0], out[:, 1], self._w, 0.0, 0.0, q0, q1, prep.kinds,
-                                                  prep.z, prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
+            elif m > 0:  # the bootstrap filter: the motion prior is the proposal; move, weigh and the cloud's
+                # moments in one pass (the moved particles are draws of f(X′) + noise: their moments hold Σ_P)
+                top, *moments = kern.bf_step(X, dt, self._q2, xl, yl, eps, out, prep.kinds, prep.z, prep.R, tl,
+                                             self._w, logw)
+                if self._lost(kern.gate_test(*moments, q0, q1, prep.kinds, prep.z, prep.R, xl, yl, tl), prep, xl, yl,
+                              tl, dt):
                     return
+                weigh = False
+                lik_done = True
+            else:  # no measurement (colour only): the motion prior is the proposal
+                kern.bf_move(X, dt, self._q2, xl, yl, eps, out, dxy)
             X = out
         elif weigh:  # dt = 0: reweight in place
             if self._lost(kern.gate(X[:, 0], X[:, 1], self._w, 0.0, 0.0, 0.0, 0.0, prep.kinds, prep.z, prep.R,
@@ -352,12 +359,11 @@ class ParticleFilter(PersonFilter):
                 return
             np.subtract(X[:, 0], xl, out=dxy[0])
             np.subtract(X[:, 1], yl, out=dxy[1])
-        top = -math.inf
         if weigh:  # the likelihood kernel also finds the largest log weight (NaN → −inf)
             top = kern.add_loglik(X, dxy, prep.kinds, prep.z, prep.R, tl, sym, logw)
         self.particles = X
         w = self._w
-        if colour is not None or not weigh:  # the colour term, or the max of the predictive weights
+        if colour is not None or not (weigh or lik_done):  # the colour term, or the max of the predictive weights
             d = _NO_COLOUR if colour is None else self._colour_distances(colour, X)
             top, bad = kern.colour_top(logw, d, self._sigma_b, self._cnorm)
             if bad:

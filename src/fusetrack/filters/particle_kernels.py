@@ -100,6 +100,55 @@ def _small_angle(y, x):  # noqa: ANN001, ANN202 - numba helper, compiled inline 
 _wrap = numba.njit(inline="always", error_model="numpy")(_wrap)
 _sincos = numba.njit(inline="always", error_model="numpy")(_sincos)
 _small_angle = numba.njit(inline="always", error_model="numpy")(_small_angle)
+
+
+def _lik_constants(kinds, zs, Rs, tl, sym):  # noqa: ANN001, ANN202 - numba helper
+    """What log p(Z | X) (:func:`_add_loglik`) needs of the measurements only: (any range-bearing, R⁻¹'s
+    entries ia, ib, ic (M,) = (R00, R01, R11)/det, the measured bearings' world directions ca, sa (M,) =
+    (cos, sin)(z_b + θ_L), the sum of the normalising constants)."""
+    m = kinds.shape[0]
+    rb = False
+    ia = np.empty(m)
+    ib = np.empty(m)
+    ic = np.empty(m)
+    ca = np.empty(m)
+    sa = np.empty(m)
+    const = 0.0
+    for j in range(m):
+        rb = rb or kinds[j] == 0
+        ca[j] = math.cos(zs[j, 1] + tl)
+        sa[j] = math.sin(zs[j, 1] + tl)
+        a = Rs[j, 0, 0]
+        b = 0.5 * (Rs[j, 0, 1] + Rs[j, 1, 0]) if sym else Rs[j, 0, 1]
+        c = Rs[j, 1, 1]
+        det = a * c - b * b
+        ia[j] = a / det
+        ib[j] = b / det
+        ic[j] = c / det
+        const += -0.5 * math.log(det) - _LOG_2PI
+    return rb, ia, ib, ic, ca, sa, const
+
+
+def _lik_quad(dx, dy, px, py, rb, kinds, zs, ia, ib, ic, ca, sa):  # noqa: ANN001, ANN202 - numba helper
+    """Σ_j y_jᵀ R_j⁻¹ y_j for one particle at (px, py) [m], (dx, dy) [m] from the laser; constants from
+    :func:`_lik_constants`. The bearing residual wrap(z_b − (atan2(dy, dx) − θ_L)) is the angle from the
+    particle's direction to the measured one: atan2 of their cross and dot products, a small angle for every
+    particle near the measurement (a polynomial, :func:`_small_angle`, not libm's atan2)."""
+    nr = math.sqrt(dx * dx + dy * dy) if rb else 0.0
+    quad = 0.0
+    for j in range(kinds.shape[0]):
+        if kinds[j] == 0:
+            d0 = zs[j, 0] - nr
+            d1 = _small_angle(sa[j] * dx - ca[j] * dy, ca[j] * dx + sa[j] * dy)
+        else:
+            d0 = zs[j, 0] - px
+            d1 = zs[j, 1] - py
+        quad += ic[j] * d0 * d0 - 2.0 * ib[j] * d0 * d1 + ia[j] * d1 * d1
+    return quad
+
+
+_lik_constants = numba.njit(error_model="numpy")(_lik_constants)
+_lik_quad = numba.njit(inline="always", error_model="numpy")(_lik_quad)
 #: The systematic / stratified merge of :mod:`fusetrack.filters.resampling` (compiled), so that
 #: :func:`_resample_into` draws exactly the indices ``resampling`` would.
 _strata_merge = resampling._kernels().strata_merge
@@ -428,6 +477,64 @@ def _bf_move(X, dt, q2, xl, yl, eps, out, dxy):  # noqa: ANN001 - numba kernel
         dxy[1, i] = ny - yl
 
 
+def _bf_step(X, dt, q2, xl, yl, eps, out, kinds, zs, Rs, tl, w, logw):  # noqa: ANN001 - numba kernel
+    """The bootstrap filter's step in one pass: :func:`_bf_move` (the same draws and arithmetic), the log
+    likelihood of :func:`_add_loglik` (sym=False) added to logw (N,), and the moved cloud's position moments
+    under the weights w (N,) (normalised) that :func:`_gate_test` takes.
+
+    Arguments as :func:`_bf_move` and :func:`_add_loglik` (kinds (M ≥ 1,), zs, Rs, tl). Returns (the largest log
+    weight (NaN → −inf), mean x, mean y [m], covariance c00, c01, c11 [m²]). The moments are accumulated about
+    the first particle (one pass; the cloud's spread is centimetres about metres).
+    """
+    s0 = math.sqrt(q2[0] * dt)
+    s1 = math.sqrt(q2[1] * dt)
+    s2 = math.sqrt(q2[2] * dt)
+    s3 = math.sqrt(q2[3] * dt)
+    rb, ia, ib, ic, ca, sa, const = _lik_constants(kinds, zs, Rs, tl, False)
+    top = -np.inf
+    ox = 0.0
+    oy = 0.0
+    sx = 0.0
+    sy = 0.0
+    sxx = 0.0
+    sxy = 0.0
+    syy = 0.0
+    for i in range(X.shape[0]):
+        v = X[i, 2]
+        phi = X[i, 3]
+        vdt = v * dt
+        sn, cs = _sincos(phi)
+        nx = X[i, 0] + vdt * cs + s0 * eps[i, 0]
+        ny = X[i, 1] + vdt * sn + s1 * eps[i, 1]
+        out[i, 0] = nx
+        out[i, 1] = ny
+        nv = v + s2 * eps[i, 2]
+        nphi = phi + s3 * eps[i, 3]
+        if nv < 0.0:  # fold (see _fpf_move)
+            nv = -nv
+            nphi += math.pi
+        out[i, 2] = nv
+        out[i, 3] = _wrap(nphi)
+        if i == 0:
+            ox = nx
+            oy = ny
+        wi = w[i]
+        ex = nx - ox
+        ey = ny - oy
+        sx += wi * ex
+        sy += wi * ey
+        sxx += wi * ex * ex
+        sxy += wi * ex * ey
+        syy += wi * ey * ey
+        lw = logw[i] + (const - 0.5 * _lik_quad(nx - xl, ny - yl, nx, ny, rb, kinds, zs, ia, ib, ic, ca, sa))
+        if lw != lw:
+            lw = -np.inf
+        elif lw > top:
+            top = lw
+        logw[i] = lw
+    return top, ox + sx, oy + sy, sxx - sx * sx, sxy - sx * sy, syy - sy * sy
+
+
 def _gate(px, py, w, c0, c1, q0, q1, kinds, zs, Rs, xl, yl, tl):  # noqa: ANN001 - numba kernel
     """The innovation test of the recovery and the proposal spread of the diversity step's floor.
 
@@ -458,6 +565,12 @@ def _gate(px, py, w, c0, c1, q0, q1, kinds, zs, Rs, xl, yl, tl):  # noqa: ANN001
         c00 += w[i] * ex * ex
         c01 += w[i] * ex * ey
         c11 += w[i] * ey * ey
+    return _gate_test(mx, my, c00, c01, c11, q0, q1, kinds, zs, Rs, xl, yl, tl)
+
+
+def _gate_test(mx, my, c00, c01, c11, q0, q1, kinds, zs, Rs, xl, yl, tl):  # noqa: ANN001, ANN202 - numba kernel
+    """The innovation test of :func:`_gate` from the cloud's position mean (mx, my) [m] and covariance
+    (c00, c01, c11) [m²] (its added variances included); the other arguments and the result as there."""
     dx = mx - xl
     dy = my - yl
     r2 = max(dx * dx + dy * dy, _MIN_RANGE2)
@@ -518,6 +631,9 @@ def _gate(px, py, w, c0, c1, q0, q1, kinds, zs, Rs, xl, yl, tl):  # noqa: ANN001
     return best, p00, p11
 
 
+_gate_test = numba.njit(cache=True, error_model="numpy")(_gate_test)
+
+
 def _add_loglik(P, dxy, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba kernel
     """logw (N,) += log p(Z | P) = Σ_j log N(z_j; H_j(P), R_j) (Eq. 1, 11), as
     :func:`models.measurement_log_likelihood` computes it, in one pass; returns the largest log weight
@@ -540,46 +656,10 @@ def _add_loglik(P, dxy, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba k
             elif lw > top:
                 top = lw
         return top
-    rb = False
-    ia = np.empty(m)
-    ib = np.empty(m)
-    ic = np.empty(m)
-    ca = np.empty(m)  # the measured bearing's direction in the world, (cos, sin)(z_b + θ_L)
-    sa = np.empty(m)
-    const = 0.0
-    for j in range(m):
-        rb = rb or kinds[j] == 0
-        ca[j] = math.cos(zs[j, 1] + tl)
-        sa[j] = math.sin(zs[j, 1] + tl)
-        a = Rs[j, 0, 0]
-        b = 0.5 * (Rs[j, 0, 1] + Rs[j, 1, 0]) if sym else Rs[j, 0, 1]
-        c = Rs[j, 1, 1]
-        det = a * c - b * b
-        ia[j] = a / det
-        ib[j] = b / det
-        ic[j] = c / det
-        const += -0.5 * math.log(det) - _LOG_2PI
-    nr = 0.0
+    rb, ia, ib, ic, ca, sa, const = _lik_constants(kinds, zs, Rs, tl, sym)
     for i in range(P.shape[0]):
-        dx = 0.0
-        dy = 0.0
-        if rb:
-            dx = dxy[0, i]
-            dy = dxy[1, i]
-            nr = math.sqrt(dx * dx + dy * dy)
-        quad = 0.0
-        for j in range(m):
-            if kinds[j] == 0:
-                d0 = zs[j, 0] - nr
-                # the bearing residual wrap(z_b − (atan2(dy, dx) − θ_L)) is the angle from the particle's
-                # direction to the measured one: atan2 of their cross and dot products, a small angle for
-                # every particle near the measurement (a polynomial, not libm's atan2)
-                d1 = _small_angle(sa[j] * dx - ca[j] * dy, ca[j] * dx + sa[j] * dy)
-            else:
-                d0 = zs[j, 0] - P[i, 0]
-                d1 = zs[j, 1] - P[i, 1]
-            quad += ic[j] * d0 * d0 - 2.0 * ib[j] * d0 * d1 + ia[j] * d1 * d1
-        lw = logw[i] + (const - 0.5 * quad)
+        lw = logw[i] + (const - 0.5 * _lik_quad(dxy[0, i], dxy[1, i], P[i, 0], P[i, 1], rb, kinds, zs, ia, ib, ic,
+                                                ca, sa))
         if lw != lw:
             lw = -np.inf
         elif lw > top:
@@ -703,7 +783,8 @@ def compiled() -> SimpleNamespace:
     fast = {"fastmath": {"nsz", "arcp", "contract", "afn", "reassoc"}}
     return SimpleNamespace(
         **vars(jit_kernels("the particle filters", fast, motion_offsets=_motion_offsets, fpf_move=_fpf_move,
-                           bf_move=_bf_move, gate=_gate)),
+                           bf_move=_bf_move, bf_step=_bf_step, gate=_gate)),
+        gate_test=_gate_test,
         **vars(jit_kernels("the particle filters", fill_normals=_fill_normals, add_loglik=_add_loglik,
                            colour_top=_colour_top,
                            normalise=_normalise, resample_into=_resample_into)),
