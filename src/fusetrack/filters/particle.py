@@ -147,7 +147,7 @@ def _fold(X: NDArray[np.float64]) -> None:
 
 
 def velocity_moments(
-    X: NDArray[np.float64], w: NDArray[np.float64]
+    X: NDArray[np.float64], w: NDArray[np.float64], vphi: NDArray[np.float64] | None = None, speed_std: float = 0.0
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Weighted mean (4,) and covariance (4, 4) of states X (N, 4) (speeds folded to v ≥ 0), weights w (N,)
     summing to 1: the heading φ̂ is the direction of the weighted mean velocity vector Σ w v (cos φ, sin φ),
@@ -158,14 +158,30 @@ def velocity_moments(
     used as the speed: it is the mean speed shrunk by the heading spread (× E[cos(φ − φ̂)]), measured
     0.05 m/s low on the simulated walker at 0.25 m/s. The covariance is about this mean (heading residuals
     wrapped).
+
+    ``vphi`` (N, 2) [m/s, rad]: each particle's (v′, φ′) before the last move's fresh noise ε_v ~ N(0,
+    speed_std²), ε_φ (:meth:`ParticleFilter.estimate`), which the weights cannot depend on (they depend on the
+    position, which moved with v′, φ′): the *Rao-Blackwellised* means, with the noise integrated out instead of
+    sampled. The velocity vector's mean is v′ E[cos ε_φ] (cos φ′, sin φ′) (the fold leaves the vector as it is), so
+    the heading is the direction of Σ w v′ (cos φ′, sin φ′); the speed after the fold is |v′ + ε_v|, whose mean is
+    the folded normal's σ√(2/π) exp(−v′²/2σ²) + v′ (1 − 2Φ(−v′/σ)), σ = speed_std [m/s] (v′ itself would drop
+    the fold's lift of slow particles).
     """
-    vx = float(w @ (X[:, 2] * np.cos(X[:, 3])))
-    vy = float(w @ (X[:, 2] * np.sin(X[:, 3])))
+    V = X[:, 2:] if vphi is None else vphi
+    vx = float(w @ (V[:, 0] * np.cos(V[:, 1])))
+    vy = float(w @ (V[:, 0] * np.sin(V[:, 1])))
     mean = np.empty(4)
     mean[:2] = w @ X[:, :2]
-    mean[2] = float(w @ np.abs(X[:, 2]))
-    mean[3] = math.atan2(vy, vx) if vx != 0.0 or vy != 0.0 else math.atan2(float(w @ np.sin(X[:, 3])),
-                                                                           float(w @ np.cos(X[:, 3])))
+    if vphi is None or not speed_std > 0.0:
+        mean[2] = float(w @ np.abs(V[:, 0]))
+    else:  # E|v′ + ε|, ε ~ N(0, speed_std²): the folded normal's mean, each particle's speed after the fold
+        from scipy.special import ndtr
+
+        v, sd = V[:, 0], float(speed_std)
+        folded = sd * math.sqrt(2.0 / math.pi) * np.exp(-0.5 * (v / sd) ** 2) + v * (1.0 - 2.0 * ndtr(-v / sd))
+        mean[2] = float(w @ folded)
+    mean[3] = math.atan2(vy, vx) if vx != 0.0 or vy != 0.0 else math.atan2(float(w @ np.sin(V[:, 1])),
+                                                                           float(w @ np.cos(V[:, 1])))
     d = X - mean
     d[:, 3] = wrap_angle(d[:, 3])
     cov = (d * w[:, None]).T @ d
@@ -257,6 +273,10 @@ class ParticleFilter(PersonFilter):
         self._eps = np.empty((self.n, 4))  # the standard normals of one move (standard_normals)
         self._w = np.empty(self.n)  # normalised weights
         self._idx = np.empty(self.n, dtype=np.int64)  # resampling indices
+        # (N, 2) each particle's (v, φ) before the last move added its fresh noise (None: not known), for the
+        # Rao-Blackwellised speed and heading of estimate()
+        self._vphi: NDArray[np.float64] | None = None
+        self._vphi_speed_std = 0.0  # [m/s] the last move's speed noise, √(q_v² dt)
         self._r = np.empty(self.n if config.resampling == "stratified" else 1)  # resampling uniforms
         self._u = np.empty((self.n, 2))  # the diversity step's uniforms
         self._fxy = np.empty((2, self.n))  # [m] f(X)'s positions
@@ -279,6 +299,7 @@ class ParticleFilter(PersonFilter):
         X[:, 3] = wrap_angle(X[:, 3])
         _fold(X)
         self.particles = X
+        self._vphi = None
         self.log_weights = np.full(self.n, -math.log(self.n))
         self._w.fill(1.0 / self.n)
         self._misses = 0
@@ -352,6 +373,10 @@ class ParticleFilter(PersonFilter):
                 lik_done = True
             else:  # no measurement (colour only): the motion prior is the proposal
                 kern.bf_move(X, dt, self._q2, xl, yl, eps, out, dxy)
+            # the (v, φ) before this move's fresh noise, which Z_t cannot have seen (it depends on the position
+            # only, and the position moved with the old v, φ): the Rao-Blackwellised speed and heading of estimate()
+            self._vphi = X[:, 2:]
+            self._vphi_speed_std = math.sqrt(self._q2[2] * dt)
             X = out
         elif weigh:  # dt = 0: reweight in place
             if self._lost(kern.gate(X[:, 0], X[:, 1], self._w, 0.0, 0.0, 0.0, 0.0, prep.kinds, prep.z, prep.R,
@@ -446,6 +471,7 @@ class ParticleFilter(PersonFilter):
             X = X.copy()
             X[bad] = X[self.rng.choice(good, bad.sum())] if good.size else 0.0
         self.particles = X
+        self._vphi = None
         self.log_weights[:] = -math.log(self.n)
         self._w.fill(1.0 / self.n)
         self._n_eff = float(self.n)
@@ -484,6 +510,8 @@ class ParticleFilter(PersonFilter):
         # innovation gate), not a zero width; 1 mm below that for round-off only
         floor = max(self._spread_floor * math.sqrt(3.0) / k, _MIN_SPREAD) if paper else _MIN_SPREAD
         self._kern.resample_into(self.particles, w, self._r, idx, have_idx, u, k, floor, X)
+        if self._vphi is not None:  # the (v, φ) before the last move's noise go with their particles
+            self._vphi = self._vphi[idx]
         if self.diversity == "regularised" and self.n > 1:
             mean, cov = weighted_moments(X, np.full(self.n, 1.0 / self.n))
             d = 4
@@ -497,6 +525,7 @@ class ParticleFilter(PersonFilter):
             X = mean + a * dev + h * _sample_gaussian(np.zeros(4), cov, self.n, self.rng)
             X[:, 3] = wrap_angle(X[:, 3])
             _fold(X)
+            self._vphi = None  # the jitter moved v, φ too
         self.particles = X
         self.log_weights.fill(-math.log(self.n))
         self._w.fill(1.0 / self.n)
@@ -509,7 +538,7 @@ class ParticleFilter(PersonFilter):
         dt = min(self._pending, self.config.max_gap_s)
         if dt > 0.0:
             X = models.motion(X, dt)
-        mean, cov = velocity_moments(X, w)
+        mean, cov = velocity_moments(X, w, self._vphi, self._vphi_speed_std)
         if dt > 0.0:
             cov = cov + np.diag(self.config.process_variances(dt))
         if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
