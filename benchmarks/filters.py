@@ -676,6 +676,13 @@ def main(argv: list[str] | None = None) -> int:
         if peer in results and base is not None:
             ratios[peer] = [None if (p.ms_per_step is None or b.ms_per_step is None) else p.ms_per_step / b.ms_per_step
                             for p, b in zip(results[peer], base, strict=True)]
+    # the same ratios by process CPU time: what a loaded machine's preemption leaves out of the wall clock
+    cpu_ratios: dict[str, list[float | None]] = {}
+    for peer in PEERS:
+        if peer in results and base is not None:
+            cpu_ratios[peer] = [None if (p.extra.get("cpu_ms") is None or b.extra.get("cpu_ms") is None)
+                                else p.extra["cpu_ms"] / b.extra["cpu_ms"]
+                                for p, b in zip(results[peer], base, strict=True)]
     targets = []
     fpf = results.get("fusetrack_FPF")
     for n_t, limit in TARGET_FPF_MS.items():
@@ -701,6 +708,7 @@ def main(argv: list[str] | None = None) -> int:
         "N": n_values,
         "ms_per_step": {lib: [r.ms_per_step for r in rs] for lib, rs in results.items()},
         "ratios": ratios,
+        "cpu_ratios": cpu_ratios,
         "ms_min": {lib: [r.extra.get("ms_min") for r in rs] for lib, rs in results.items()},
         "cpu_ms_per_step": {lib: [r.extra.get("cpu_ms") for r in rs] for lib, rs in results.items()},
         "final_error_m": {lib: [r.final_error_m for r in rs] for lib, rs in results.items()},
@@ -725,6 +733,10 @@ def main(argv: list[str] | None = None) -> int:
     if ratios:
         print("\nratio peer / fusetrack_BF (> 1: fusetrack faster)")
         for peer, rs in ratios.items():
+            print(f"{peer:<15}" + "".join(f"{_fmt(r, '.1f'):>12}" for r in rs))
+    if cpu_ratios:
+        print("\nratio peer / fusetrack_BF by process CPU time")
+        for peer, rs in cpu_ratios.items():
             print(f"{peer:<15}" + "".join(f"{_fmt(r, '.1f'):>12}" for r in rs))
     print("\nms per step, fastest block (least disturbed by other load)")
     for lib, rs in results.items():
