@@ -280,7 +280,7 @@ def _motion_offsets(X, dt, xl, yl, fxy, dxy):  # noqa: ANN001 - numba kernel
     """The deterministic motion f (Eq. 10) of the positions and their offsets from the laser.
 
     X (N, 4); dt [s]; the laser position xl, yl [m]. Writes fxy (2, N) = f's position [m] and dxy (2, N)
-    = f's position − the laser's [m] (rows contiguous, for numpy's vectorised ``arctan2``).
+    = f's position − the laser's [m] (rows contiguous).
     """
     for i in range(X.shape[0]):
         vdt = X[i, 2] * dt
@@ -640,9 +640,8 @@ def _add_loglik(P, dxy, kinds, zs, Rs, tl, sym, logw):  # noqa: ANN001 - numba k
     (a NaN log weight becomes −inf, as in :func:`_colour_top`, so that without colour evidence that pass is
     not needed).
 
-    P (N, 4) states; dxy (2, N) their position − the laser's [m] (the bearing atan2(dxy[1], dxy[0]) is
-    computed here: the same libm ``atan2`` numpy's ``arctan2`` calls on this x86-64 build, bit for bit, and a
-    pass over N fewer); kinds (M,), zs (M, 2), Rs (M, 2, 2); tl [rad] the laser heading. sym: the
+    P (N, 4) states; dxy (2, N) their position − the laser's [m] (the bearing residual comes from it without an
+    atan2 of the bearing, :func:`_lik_quad`); kinds (M,), zs (M, 2), Rs (M, 2, 2); tl [rad] the laser heading. sym: the
     off-diagonal of R is ½(R01 + R10) (the FPF's convention) rather than R01
     (:func:`models.gaussian_logpdf_2d`'s); the two agree on a symmetric R.
     """
