@@ -363,13 +363,12 @@ class CameraContactTable:
 
 
 def shoe_nearest_offset(alpha: ArrayLike, length_m: float, width_m: float, forward_m: float) -> NDArray[np.float64]:
-    """How far [m] behind the leg axis, along the camera's ray, the shoe's point nearest the camera lies, for a
-    shoe (footprint length × width [m], centre ``forward_m`` [m] ahead of the leg axis) whose yaw is ``alpha``
-    [rad] from the ray's direction: the support function of the footprint, (L/2)|cos α| + (W/2)|sin α|, less the
-    centre's offset along the ray, forward·cos α. α = 0 (walking away): L/2 − forward, the heel offset (6.5 cm for
-    the simulator's shoe); α = π (walking towards): L/2 + forward, the toes (20.5 cm); α = ±π/2: W/2."""
-    a = np.asarray(alpha, dtype=np.float64)
-    return 0.5 * length_m * np.abs(np.cos(a)) + 0.5 * width_m * np.abs(np.sin(a)) - forward_m * np.cos(a)
+    """:func:`fusetrack.vision.frontend.shoe_nearest_offset` (the front end's correction; kept here by name):
+    how far [m] behind the leg axis, along the camera's ray, the shoe's nearest point lies at yaw ``alpha`` [rad]
+    from the ray, (L/2)|cos α| + (W/2)|sin α| − forward·cos α."""
+    from fusetrack.vision.frontend import shoe_nearest_offset as offset
+
+    return offset(alpha, length_m, width_m, forward_m)
 
 
 def camera_contact_table(
@@ -397,19 +396,30 @@ def camera_contact_table(
     which the sim mounts put a few cm from the camera). ``offset_from``: "constant" (that offset), or the shoe
     geometry's offset :func:`shoe_nearest_offset` per shoe at the angle between the ray and "shoe_yaw" (each
     shoe's true yaw) or "walking_direction" (the direction of the leg-axis midpoint's motion, plus
-    N(0, ``heading_std_rad``²) drawn from ``seed``: a tracker's heading estimate) — what a front end that knew the
-    walking direction could correct; a diagnostic, not the front end's behaviour.
+    N(0, ``heading_std_rad``²) drawn from ``seed``: a tracker's heading estimate), both diagnostics, or
+    "front_end": what the vision front end does (``VisionConfig(shoe_yaw_from="walking_direction")``): each
+    shoe's point moved to its axis by :func:`fusetrack.vision.frontend.shoe_contact_to_axis` (depth along the
+    camera's axis, lateral from the footprint's lowest corner and edges), the shoes' yaw the direction of a
+    straight-line fit to this table's own corrected Z_C of the last second in the world
+    (:class:`fusetrack.vision.frontend.WalkingDirection`, the front end's settings), ``heel_offset_m`` along the
+    ray while it is unknown (the first second, a standing person).
     """
-    if offset_from not in ("constant", "shoe_yaw", "walking_direction"):
+    if offset_from not in ("constant", "shoe_yaw", "walking_direction", "front_end"):
         from fusetrack.errors import ConfigError
 
-        raise ConfigError(f"offset_from {offset_from!r}: expected 'constant', 'shoe_yaw' or 'walking_direction'")
+        raise ConfigError(f"offset_from {offset_from!r}: expected 'constant', 'shoe_yaw', 'walking_direction' or "
+                          "'front_end'")
     from fusetrack.sim.config import SimConfig
     from fusetrack.sim.mount import laser_mount_pose2d
     from fusetrack.sim.truth import prepare_run
-    from fusetrack.vision.frontend import heel_to_axis
+    from fusetrack.vision.frontend import VisionConfig, WalkingDirection, heel_to_axis, shoe_contact_to_axis
 
+    vcfg = VisionConfig()
+    # the camera's optical axis on the floor, in the laser frame (both look along base_link's X; the laser's
+    # mount yaw turns it): the front end's depth direction
     base = config or SimConfig()
+    yaw_l = math.radians(base.laser.mount_yaw_deg)
+    forward = np.array([math.cos(-yaw_l), math.sin(-yaw_l)])
     cam = base.camera
     ppl = base.people
     heading_rng = np.random.default_rng(seed)
@@ -426,11 +436,12 @@ def camera_contact_table(
             lps = compose_arrays(run.motion.pose_at(times), laser_mount_pose2d(cfg).as_array())
             truth = walker.position(times)
             walk_dir = np.arctan2(np.gradient(truth[:, 1]), np.gradient(truth[:, 0]))  # [rad] world
+            walking = WalkingDirection(vcfg.walking_window_s, vcfg.walking_min_speed_mps, vcfg.walking_min_frames)
             for k, t in enumerate(times):
                 lp = lps[k]
                 n_steps += 1
                 _, shoes = walker.parts(float(t))
-                floor_pts = []
+                floor_pts, bands = [], []
                 alphas = []  # [rad] each shoe's yaw (or the walking direction) relative to its ray from the laser
                 for s in shoes:
                     ray = math.atan2(s.y - lp[1], s.x - lp[0])
@@ -456,17 +467,28 @@ def camera_contact_table(
                     vq = (float(row.max()) + 0.5) * cell_px
                     r_q, b_q = ground_range_bearing(uq, vq, cfg)
                     floor_pts.append([float(r_q) * math.cos(float(b_q)), float(r_q) * math.sin(float(b_q))])
+                    r_h, b_h = ground_range_bearing(uq, vq - 0.5 * cell_px, cfg)  # half a cell above: the band
+                    bands.append(abs((float(r_h) * math.cos(float(b_h)) - floor_pts[-1][0]) * forward[0]
+                                     + (float(r_h) * math.sin(float(b_h)) - floor_pts[-1][1]) * forward[1]))
                 if len(floor_pts) < 2:
                     outside += 1
                     continue
-                if offset_from == "constant":
+                fe_dir = walking.direction() if offset_from == "front_end" else None  # world [rad]
+                if offset_from == "constant" or (offset_from == "front_end" and fe_dir is None):
                     m = np.mean(heel_to_axis(np.array(floor_pts), np.zeros(2), heel_offset_m), axis=0)
+                elif offset_from == "front_end":
+                    fp = np.array(floor_pts)
+                    m = np.mean(fp + shoe_contact_to_axis(np.full(2, fe_dir - lp[2]), forward, np.array(bands),
+                                                          vcfg.shoe_length_m, vcfg.shoe_width_m, vcfg.shoe_forward_m),
+                                axis=0)
                 else:
                     off = shoe_nearest_offset(alphas, ppl.shoe_length_m, ppl.shoe_width_m, ppl.shoe_forward_m)
                     m = np.mean([heel_to_axis(np.array([fp]), np.zeros(2), float(o))[0]
                                  for fp, o in zip(floor_pts, off, strict=True)], axis=0)
                 towards.append(float(np.mean(np.abs([wrap_angle(sh.yaw - math.atan2(sh.y - lp[1], sh.x - lp[0]))
                                                       for sh in shoes]))) >= math.pi / 2)
+                c_l, s_l = math.cos(lp[2]), math.sin(lp[2])
+                walking.add(int(round(t * 1e9)), lp[:2] + np.array([c_l * m[0] - s_l * m[1], s_l * m[0] + c_l * m[1]]))
                 dx, dy = truth[k] - lp[:2]
                 r_true, phi_true = math.hypot(dx, dy), math.atan2(dy, dx) - lp[2]
                 er.append(math.hypot(m[0], m[1]) - r_true)

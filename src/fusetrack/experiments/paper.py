@@ -68,6 +68,12 @@ VPF_NOT_MUCH_WORSE = 1.35  # "VPF is not much worse than LPF": VPF/LPF at most t
 EKF_ABOUT_EQUAL = 0.10  # "FPF ≈ EKF at N = 50": within 10 %
 FIG8_LIMIT_M = 0.12
 FIG9_LIMIT_M = 0.08
+#: The paper's leg detector in these runs corrects the arc offset (laser.legs.arc_corrected: the COG of a leg's
+#: visible arc is π·a/4 + a²/(3d) short of its axis, 4.8 cm at a = 6 cm). Right here: the detector sees only
+#: moving points (no static clutter, whose shift along the beam is what made the correction give false tracks on
+#: the real negative_2 bag with the learned detector, which keeps it off), and the legs are the simulator's
+#: round trouser legs of that radius (a task's ``leg_config`` replaces it; {"arc_correction": False}: Eq. 1's COG).
+PAPER_LEG_CONFIG: dict = {"arc_correction": True}
 
 
 @dataclass(frozen=True)
@@ -147,13 +153,26 @@ def run_once(task: dict) -> dict:
         from fusetrack.geometry.transform3d import Transform3D
 
         laser_T_camera = Transform3D.from_matrix(np.asarray(laser_T_camera))
-    camera = CameraSetup(IMAGE, CAMERA_INFO, laser_T_camera=laser_T_camera, reference=reference)
+    vision_config = None
+    if task.get("vision_config"):  # settings of the vision front end other than its defaults (a dict)
+        from fusetrack.vision.frontend import VisionConfig
+
+        vision_config = VisionConfig.model_validate(task["vision_config"])
+    camera = CameraSetup(IMAGE, CAMERA_INFO, laser_T_camera=laser_T_camera, reference=reference,
+                         vision_config=vision_config)
+    from fusetrack.config import FusetrackConfig
+    from fusetrack.laser.legs import LegConfig
+
+    # the paper's leg detector's settings: PAPER_LEG_CONFIG, or the task's own (a dict)
+    leg_config = task.get("leg_config")
+    stages = FusetrackConfig(legs=LegConfig.model_validate(PAPER_LEG_CONFIG if leg_config is None else leg_config))
     stats: dict = {}
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scorer = _Fig8Scorer(truth, group, [LASER in tracker_sensors(t) for t in trackers])
-        for step in run_pipeline(reader, group, "/scan", "/odom", camera=camera, detector="paper", stats=stats):
+        for step in run_pipeline(reader, group, "/scan", "/odom", camera=camera, detector="paper", stats=stats,
+                                 stages=stages):
             scorer.consume(step)
     stamps, truths, estimates = scorer.stamps, scorer.truths, scorer.estimates
     laser_near, camera_near, fused_laser = scorer.laser_near, scorer.camera_near, scorer.fused_laser

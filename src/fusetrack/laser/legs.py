@@ -172,12 +172,39 @@ def find_segments(
     ]
 
 
+def arc_cog_offset(d: float | NDArray[np.float64], a: float) -> float | NDArray[np.float64]:
+    """The range offset [m] (negative: nearer) of the points' COG from the axis of a circle of radius ``a`` [m]
+    whose axis is ``d`` [m] from the scanner, sampled by beams uniform in bearing (the continuous limit).
+
+    Closed form: the visible arc spans bearings |θ| ≤ θ_m = asin(a/d); a beam at θ hits at range
+    ρ = d cos θ − √(a² − d² sin² θ), so the COG's range is the mean of ρ cos θ,
+    d (1/2 + sin 2θ_m / (4 θ_m)) − π a² / (4 d θ_m) (the second term with s = d sin θ: ∫ √(a² − s²) ds = π a²/2),
+    less d. For d ≫ a: −π a/4 − a²/(3d) (−4.79 cm at d = 1.5 m, a = 6 cm). NaN for d ≤ a."""
+    d = np.asarray(d, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tm = np.arcsin(np.where(d > a, a / d, np.nan))
+        out = d * (0.5 + np.sin(2 * tm) / (4 * tm)) - math.pi * a * a / (4 * d * tm) - d
+    return float(out) if out.ndim == 0 else out
+
+
 def arc_corrected(points: NDArray[np.float64], leg_radius_m: float) -> NDArray[np.float64]:
-    """Leg points (N, 2) [m] (laser frame) moved π·a/4 further along their own beams (a = ``leg_radius_m``):
-    the mean depth of the visible half circle in front of the leg's axis, so that their COG lies on the axes
-    (docs/legs.md: residual −0.7 … −1.0 cm on the simulator against −5.4 … −5.7 cm uncorrected)."""
-    rng = np.maximum(np.hypot(points[:, 0], points[:, 1]), 1e-9)
-    return points * (1.0 + (math.pi / 4.0) * leg_radius_m / rng)[:, None]
+    """Leg points (N, 2) [m] (laser frame) moved along their own beams so that their COG lies on the legs' axes
+    (a = ``leg_radius_m``): every point by the same δ = −:func:`arc_cog_offset` (d, a) · θ_m / sin θ_m (a
+    shift δ along every beam moves the COG by δ · mean cos θ = δ sin θ_m / θ_m), with d the axis range, the
+    points' COG range less the offset (one fixed-point step from d = COG + π a/4). ≈ π·a/4 (4.7 cm at 6 cm):
+    docs/noise.md measured the residual on the simulator (partial occlusion, the nearer leg's extra points)."""
+    p = np.asarray(points, dtype=np.float64)
+    if len(p) == 0:
+        return p
+    c = p.mean(axis=0)
+    r_cog = math.hypot(c[0], c[1])
+    a = float(leg_radius_m)
+    d = r_cog + math.pi * a / 4.0
+    d = max(r_cog - float(arc_cog_offset(d, a)), 1.05 * a)  # one fixed-point step: d − offset(d) = COG
+    tm = math.asin(min(a / d, 1.0))
+    delta = -float(arc_cog_offset(d, a)) * tm / math.sin(tm)
+    rng = np.maximum(np.hypot(p[:, 0], p[:, 1]), 1e-9)
+    return p * (1.0 + delta / rng)[:, None]
 
 
 def _detection(points: NDArray[np.float64], beams: NDArray[np.int64], kind: Kind, cfg: LegConfig) -> LegDetection:

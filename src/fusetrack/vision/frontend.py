@@ -16,6 +16,8 @@ show their shoes (see the function for the approximation).
 from __future__ import annotations
 
 import math
+from collections import deque
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -63,6 +65,11 @@ class VisionConfig(BaseModel):
     calibration_std_m: float = Field(CALIBRATION_STD_M, ge=0)  # §5.1 laser-camera calibration error [m]
     # Bearing spread not explained by the 10 px cells: which edge of the shoe is lowest (docs/noise.md, 1.6°) [rad].
     shape_bearing_std_rad: float = Field(math.radians(1.5), ge=0)
+    # A shoe region smaller than the other shows part of its shoe (the rest hidden behind the near leg or outside
+    # the image): its contact point is anywhere along the hidden length, (1 - f)·L with f its area over the
+    # other's, a uniform error of std (1 - f)·L/√12 in the floor plane, added to Z_C's covariance (half of it:
+    # Z_C is the midpoint). L, the shoe's length [m] (EU 42); None: off.
+    partial_shoe_length_m: float | None = Field(None, gt=0)
     # Colour evidence: a person's shoes occupy a floor square of this half side around their position [m],
     # up to this height [m].
     evidence_half_side_m: float = Field(0.18, gt=0)
@@ -70,22 +77,131 @@ class VisionConfig(BaseModel):
     evidence_min_visible: float = Field(0.25, gt=0, le=1)  # visible fraction of a patch to give evidence [-]
     # The lowest image point of a shoe is its heel, behind the leg axis: each contact point is moved this far
     # along its ray from the camera (heel_to_axis; shoe length / 2 − shoe centre ahead of the axis) [m]; 0: off.
+    # Used as it is when the walking direction is not known (shoe_yaw_from "constant", or no direction yet).
     heel_offset_m: float = Field(0.065, ge=0)
+    # Where the shoe's yaw comes from for the offset of its nearest point (shoe_nearest_offset): "walking_direction"
+    # (the person's motion, from this front end's own recent Z_C in the world frame, or given to push by a caller
+    # that knows it) or "constant" (heel_offset_m, right only for a person walking straight away from the camera:
+    # walking towards it the toes are nearest, 20.5 cm ahead of the leg axis; docs/noise.md).
+    shoe_yaw_from: Literal["constant", "walking_direction"] = "walking_direction"
+    # The shoe's footprint and how far its centre is ahead of the leg axis [m]: an EU 42 shoe (27 × 10 cm), its
+    # heel under the leg (as the simulator's people: sim.config.PeopleConfig). heel_offset_m = length / 2 − forward.
+    shoe_length_m: float = Field(0.27, gt=0)
+    shoe_width_m: float = Field(0.10, gt=0)
+    shoe_forward_m: float = Field(0.07, ge=0)
+    # The walking direction from the Z_C of the last walking_window_s [s] (a straight-line fit of position on
+    # time): longer than one step (half a 0.4 m stride at 0.25 m/s, 0.8 s), over which the point between the feet
+    # stops and goes; taken only when the fitted speed is at least walking_min_speed_mps [m/s] (where the issue
+    # scores heading: truth speed > 0.1 m/s) and at least walking_min_frames detections span half the window.
+    walking_window_s: float = Field(1.0, gt=0)
+    walking_min_speed_mps: float = Field(0.1, ge=0)
+    walking_min_frames: int = Field(4, ge=2)
 
 
-def heel_to_axis(points: ArrayLike, origin: ArrayLike, offset_m: float) -> NDArray[np.float64]:
-    """Floor contact points (N, 2) [m] moved ``offset_m`` [m] further from ``origin`` (2,) [m] (the camera's
-    floor position, same frame) along their horizontal rays: from the shoe's lowest image point, the part of
-    the shoe nearest the camera (the heel, for a person walking away), to under the leg axis.
+def heel_to_axis(points: ArrayLike, origin: ArrayLike, offset_m: float | ArrayLike) -> NDArray[np.float64]:
+    """Floor contact points (N, 2) [m] moved ``offset_m`` [m] (a scalar or one per point, (N,)) further from
+    ``origin`` (2,) [m] (the camera's floor position, same frame) along their horizontal rays: from the shoe's
+    lowest image point, the part of the shoe nearest the camera (the heel, for a person walking away), to under
+    the leg axis.
 
     The offset comes from the shoe geometry: half the shoe's length minus how far its centre is ahead of the
-    leg axis (the simulator's 0.27 m shoe, 7 cm ahead: 0.135 − 0.07 = 6.5 cm). 0 leaves the points as they are.
+    leg axis (the simulator's 0.27 m shoe, 7 cm ahead: 0.135 − 0.07 = 6.5 cm) for a shoe pointing away from the
+    camera; :func:`shoe_nearest_offset` at any yaw. 0 leaves the points as they are.
     """
     p = np.asarray(points, dtype=np.float64)
     d = p - np.asarray(origin, dtype=np.float64)
     n = np.hypot(d[:, 0], d[:, 1])
     scale = np.where(n > 1e-9, offset_m / np.maximum(n, 1e-9), 0.0)
     return p + d * scale[:, None]
+
+
+def shoe_nearest_offset(alpha: ArrayLike, length_m: float, width_m: float, forward_m: float) -> NDArray[np.float64]:
+    """How far [m] behind the leg axis, along the camera's ray, the shoe's point nearest the camera lies, for a
+    shoe (footprint ``length_m`` × ``width_m`` [m], centre ``forward_m`` [m] ahead of the leg axis) whose yaw is
+    ``alpha`` [rad] (any shape) from the ray's direction: the support function of the footprint,
+    (L/2)|cos α| + (W/2)|sin α|, less the centre's offset along the ray, forward·cos α. α = 0 (walking away):
+    L/2 − forward, the heel offset (6.5 cm for the simulator's shoe); α = π (walking towards): L/2 + forward, the
+    toes (20.5 cm); α = ±π/2: W/2 (a side edge)."""
+    a = np.asarray(alpha, dtype=np.float64)
+    return 0.5 * length_m * np.abs(np.cos(a)) + 0.5 * width_m * np.abs(np.sin(a)) - forward_m * np.cos(a)
+
+
+def shoe_contact_to_axis(
+    direction: ArrayLike,
+    camera_forward: ArrayLike,
+    band_m: ArrayLike,
+    length_m: float,
+    width_m: float,
+    forward_m: float,
+) -> NDArray[np.float64]:
+    """The vector (N, 2) [m] from a shoe's contact point T (the middle of its lowest image cells) to its leg axis,
+    floor frame, for shoes pointing along ``direction`` (N,) [rad], a camera whose optical axis points along
+    ``camera_forward`` (2,) on the floor (unit, same frame), and ``band_m`` (N,) [m] the floor depth of the part
+    of the outline the lowest cells hold (half a cell on average: where in its cell row the lowest point falls).
+
+    The camera has no roll, so an image row is a line of equal depth along ``camera_forward``: the lowest image
+    point of the footprint (``length_m`` × ``width_m``, centre ``forward_m`` ahead of the axis) is its corner
+    of least depth, and T is the middle, across the image, of the outline within ``band_m`` of that depth (the
+    corner alone, or the middle of an edge seen square-on). T is that point; the leg axis is T less its offset
+    from the axis: its depth part, the corner's depth, (L/2)|cos β| + (W/2)|sin β| − forward·cos β behind the
+    axis (β the shoe's yaw from the camera's axis), and its lateral part, the corner's plus half the lateral
+    reach of the two edges leaving it within the band."""
+    psi = np.asarray(direction, dtype=np.float64).reshape(-1)
+    band = np.broadcast_to(np.asarray(band_m, dtype=np.float64).reshape(-1), psi.shape)
+    c = np.asarray(camera_forward, dtype=np.float64).reshape(2)
+    c = c / max(float(np.hypot(c[0], c[1])), 1e-12)
+    cp = np.array([-c[1], c[0]])
+    el = np.column_stack([np.cos(psi), np.sin(psi)])  # along the shoe
+    ew = np.column_stack([-el[:, 1], el[:, 0]])  # across it
+    cl, cw = el @ c, ew @ c
+    sl = np.where(cl > 0, -1.0, 1.0)  # the corner of least depth: the back end when the shoe points away
+    sw = np.where(cw > 0, -1.0, 1.0)
+    corner = (forward_m + sl * 0.5 * length_m)[:, None] * el + (sw * 0.5 * width_m)[:, None] * ew  # from the axis
+    # how far along each edge from the corner the outline stays within the band (its depth grows at |e·c|)
+    t1 = np.minimum(length_m, band / np.maximum(np.abs(cl), 1e-9))
+    t2 = np.minimum(width_m, band / np.maximum(np.abs(cw), 1e-9))
+    lateral = corner @ cp + 0.5 * (t1 * (-sl) * (el @ cp) + t2 * (-sw) * (ew @ cp))
+    depth = corner @ c
+    return -(depth[:, None] * c[None, :] + lateral[:, None] * cp[None, :])
+
+
+class WalkingDirection:
+    """The person's walking direction from their recent positions: a straight-line fit of position on time.
+
+    :meth:`add` a position (2,) [m] in a fixed frame (the front end's: the laser's odometric world frame) at a
+    stamp [ns]; :meth:`direction` the yaw [rad] in that frame of the fitted velocity over the last ``window_s``
+    [s], or None when fewer than ``min_points`` positions span half the window or the fitted speed is below
+    ``min_speed_mps`` [m/s] (standing: the shoes may point anywhere).
+    """
+
+    def __init__(self, window_s: float, min_speed_mps: float, min_points: int = 4) -> None:
+        self.window_s, self.min_speed_mps, self.min_points = float(window_s), float(min_speed_mps), int(min_points)
+        self._history: deque[tuple[int, float, float]] = deque()
+
+    def add(self, stamp_ns: int, xy: ArrayLike) -> None:
+        x, y = (float(v) for v in np.asarray(xy, dtype=np.float64).reshape(2))
+        if self._history and stamp_ns < self._history[-1][0]:  # a stamp going back: a new stream
+            self._history.clear()
+        self._history.append((int(stamp_ns), x, y))
+        while self._history and self._history[0][0] < stamp_ns - int(self.window_s * 1e9):
+            self._history.popleft()
+
+    def velocity(self) -> NDArray[np.float64] | None:
+        """The fitted velocity (2,) [m/s] over the window, or None (too few positions, too short a span)."""
+        if len(self._history) < self.min_points:
+            return None
+        h = np.array(self._history, dtype=np.float64)
+        t = (h[:, 0] - h[-1, 0]) * 1e-9
+        if t[-1] - t[0] < 0.5 * self.window_s:
+            return None
+        dt = t - t.mean()
+        return (dt @ (h[:, 1:] - h[:, 1:].mean(axis=0))) / float(dt @ dt)
+
+    def direction(self) -> float | None:
+        v = self.velocity()
+        if v is None or math.hypot(v[0], v[1]) < self.min_speed_mps:
+            return None
+        return math.atan2(v[1], v[0])
 
 
 def _pixels_of(image: object) -> NDArray[np.uint8]:
@@ -121,6 +237,9 @@ class VisionFrontEnd:
         self.width, self.height = int(camera_info.width), int(camera_info.height)
         self.base_T_camera = base_T_camera_optical
         self._camera_origin = tuple(float(x) for x in base_T_camera_optical.translation)  # (3,) [m], base_link
+        # the optical axis on the floor (unit (2,), base_link): an image row is a line of equal depth along it
+        axis = base_T_camera_optical.rotation[:2, 2]
+        self._camera_forward = axis / max(float(np.hypot(axis[0], axis[1])), 1e-12)
         self.laser_in_base = laser_in_base
         self._base_to_laser = laser_in_base.inverse()
         ref = np.asarray(reference_histogram, dtype=np.float64)
@@ -133,6 +252,11 @@ class VisionFrontEnd:
         back_project(np.zeros((1, 1, 3), np.uint8), self.reference)  # validates the reference (InputError)
         #: The last image's shoe detection (None when nothing was found), for inspection and plots.
         self.last: ShoeDetection | None = None
+        #: The walking direction from this front end's own Z_C (shoe_yaw_from "walking_direction").
+        self.walking = WalkingDirection(self.config.walking_window_s, self.config.walking_min_speed_mps,
+                                        self.config.walking_min_frames)
+        #: The walking direction [rad] in base_link the last Z_C was corrected with (None: heel_offset_m).
+        self.last_direction: float | None = None
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -147,27 +271,47 @@ class VisionFrontEnd:
         q = self._base_to_laser.transform_points(p)
         return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])])
 
-    def _midpoint_z(self, t1: NDArray[np.float64], t2: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Z_C (k, 2) for k pairs (T¹ (k, 2), T² (k, 2)): the laser-frame range-bearing of the floor midpoint."""
-        p = self.floor_points_base(np.vstack([t1, t2]))[:, :2]  # one undistortion for both
-        cam = self.base_T_camera.translation[:2]  # the camera's floor position in base_link [m]
-        p1 = heel_to_axis(p[: len(t1)], cam, self.config.heel_offset_m)
-        p2 = heel_to_axis(p[len(t1) :], cam, self.config.heel_offset_m)
+    def _midpoint_z(
+        self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
+    ) -> NDArray[np.float64]:
+        """Z_C (k, 2) for k pairs (T¹ (k, 2), T² (k, 2)): the laser-frame range-bearing of the floor midpoint, each
+        contact point moved to its leg axis: with ``direction`` [rad] (the walking direction in base_link, the
+        shoes' yaw) by the shoe geometry (:func:`shoe_contact_to_axis`), without it ``heel_offset_m`` along its
+        ray (:func:`heel_to_axis`)."""
+        cfg = self.config
+        t = np.vstack([t1, t2])
+        if direction is None:
+            p = self.floor_points_base(t)[:, :2]  # one undistortion for both
+            cam = self.base_T_camera.translation[:2]  # the camera's floor position in base_link [m]
+            p = heel_to_axis(p, cam, cfg.heel_offset_m)
+        else:
+            # each point and the point half a cell above it (the band of depth the lowest cells hold), at once
+            half = np.array([0.0, 0.5 * cfg.shoes.cell_px])
+            q = self.floor_points_base(np.vstack([t, t - half]))[:, :2]
+            p, up = q[: len(t)], q[len(t) :]
+            forward = self._camera_forward
+            band = np.abs((up - p) @ forward)
+            p = p + shoe_contact_to_axis(np.full(len(p), direction), forward, band, cfg.shoe_length_m,
+                                         cfg.shoe_width_m, cfg.shoe_forward_m)
+        p1, p2 = p[: len(t1)], p[len(t1) :]
         q = self._base_to_laser.transform_points(0.5 * (p1 + p2))
         return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])])
 
-    def measurement_covariance(self, t1: NDArray[np.float64], t2: NDArray[np.float64]) -> NDArray[np.float64]:
+    def measurement_covariance(
+        self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
+    ) -> NDArray[np.float64]:
         """Covariance (2, 2) [m², rad²] of Z_C from T¹, T² (2,) [px].
 
         The analytic model of ``experiments.noise_model.camera_noise_model`` for this camera: each contact
         point is known to one cell, a uniform error of std cell/√12 in u and v, independent per shoe,
         propagated through the full projection (Jacobian by central differences, ±0.5 px); plus the
         calibration error (``calibration_std_m`` in range, ``/r`` in bearing) and ``shape_bearing_std_rad``.
+        ``direction`` as :meth:`_midpoint_z`.
         """
-        return self._z_and_covariance(t1, t2)[1]
+        return self._z_and_covariance(t1, t2, direction)[1]
 
     def _z_and_covariance(
-        self, t1: NDArray[np.float64], t2: NDArray[np.float64]
+        self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Z_C (2,) and its :meth:`measurement_covariance` (2, 2), from one projection of the pair and its
         eight perturbations."""
@@ -177,7 +321,7 @@ class VisionFrontEnd:
         steps = np.zeros((9, 4))
         steps[1::2, [0, 1, 2, 3]] = np.diag([h, h, h, h])
         steps[2::2, [0, 1, 2, 3]] = np.diag([-h, -h, -h, -h])
-        z_all = self._midpoint_z(t1 + steps[:, :2], t2 + steps[:, 2:])
+        z_all = self._midpoint_z(t1 + steps[:, :2], t2 + steps[:, 2:], direction)
         r, z = float(z_all[0, 0]), z_all[1:]
         dz = z[0::2] - z[1::2]  # (4, 2): +h minus −h per perturbed coordinate
         dz[:, 1] = wrap_angle(dz[:, 1])
@@ -240,26 +384,51 @@ class VisionFrontEnd:
         return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept)
 
     def push(
-        self, image: object, laser_pose_world: Pose2D | None = None, stamp_ns: int | None = None
+        self,
+        image: object,
+        laser_pose_world: Pose2D | None = None,
+        stamp_ns: int | None = None,
+        walking_direction_world: float | None = None,
     ) -> list[Detection]:
         """Camera detections (0 or 1) of the target in one image.
 
         ``image``: :class:`~fusetrack.messages.Image`, :class:`~fusetrack.messages.CompressedImage`, a BGR
         array or its :meth:`frame` (made once when :meth:`colour_evidence` is asked for too); a corrupt or empty
-        image raises :class:`InputError`. ``laser_pose_world`` is accepted for
-        symmetry with the laser front end and not needed: Z_C is in the laser frame. The stamp is the image's
-        (or ``stamp_ns``). Nothing is returned when no shoe is found, only one shoe region is kept
-        (``require_two_shoes``), or T¹, T² do not meet the floor.
+        image raises :class:`InputError`. ``laser_pose_world``: the laser's pose in a fixed (odometric) frame at
+        the image; Z_C is in the laser frame, but with ``shoe_yaw_from="walking_direction"`` the front end keeps
+        its recent Z_C in that frame to know which way the person walks (without it, the constant heel offset).
+        ``walking_direction_world`` [rad]: the walking direction in that frame, from a caller that knows it (a
+        tracker's heading), used instead of the front end's own. The stamp is the image's (or ``stamp_ns``).
+        Nothing is returned when no shoe is found, only one shoe region is kept (``require_two_shoes``), or T¹, T²
+        do not meet the floor.
         """
-        del laser_pose_world
+        cfg = self.config
         stamp = _stamp_of(image, stamp_ns)
         det = self.detect(image)
         self.last = det
-        if det is None or (self.config.require_two_shoes and len(det.regions) < 2):
+        if det is None or (cfg.require_two_shoes and len(det.regions) < 2):
             return []
-        z, cov = self._z_and_covariance(det.t1, det.t2)
-        if not np.all(np.isfinite(z)) or not (self.config.min_range_m <= z[0] <= self.config.max_range_m):
+        direction = None  # the walking direction in base_link [rad]
+        if cfg.shoe_yaw_from == "walking_direction" and laser_pose_world is not None:
+            base_yaw = laser_pose_world.theta - self.laser_in_base.theta
+            world = walking_direction_world
+            if world is None:
+                world = self.walking.direction()  # from the Z_C before this image's
+            if world is not None:
+                direction = float(wrap_angle(world - base_yaw))
+        z, cov = self._z_and_covariance(det.t1, det.t2, direction)
+        if not np.all(np.isfinite(z)) or not (cfg.min_range_m <= z[0] <= cfg.max_range_m):
             return []
+        if cfg.partial_shoe_length_m is not None and len(det.regions) == 2:
+            areas = np.array([r.area for r in det.regions], dtype=np.float64)
+            hidden = 1.0 - areas.min() / max(areas.max(), 1.0)  # the smaller shoe's hidden share [-]
+            var_xy = 0.25 * (hidden * cfg.partial_shoe_length_m) ** 2 / 12.0  # of the midpoint [m²]
+            cov = cov + np.diag([var_xy, var_xy / max(float(z[0]), 1e-6) ** 2])
+        self.last_direction = direction
+        if laser_pose_world is not None:
+            r, phi = float(z[0]), float(z[1])
+            self.walking.add(stamp, laser_pose_world.transform_points(np.array([[r * math.cos(phi),
+                                                                                  r * math.sin(phi)]]))[0])
         rb = RangeBearing(CAMERA, z, cov, stamp)
         return [Detection(CAMERA, rb, det.colour_distance, det.histogram)]
 
