@@ -21,7 +21,7 @@ from fusetrack.sim.config import SimConfig
 from fusetrack.sim.laser import cast_rays
 from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
 from fusetrack.sim.reader import SimulationReader
-from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd, WalkingDirection
+from fusetrack.vision.frontend import VisionFrontEnd, WalkingDirection
 from fusetrack.vision.projection import project_points
 
 A = 0.06  # the simulator's trouser leg radius [m]
