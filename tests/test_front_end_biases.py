@@ -72,9 +72,11 @@ def test_arc_corrected_cog_lies_on_the_axis_at_half_a_degree(d: float) -> None:
 
 @pytest.fixture(scope="module")
 def sim_front_end() -> tuple[SimConfig, VisionFrontEnd]:
+    """The simulator's config and a front end with its camera, modelling the footprint as the simulator's box."""
     cfg = SimConfig()
     info = SimulationReader("two-rooms", 0, 1.0, config=cfg).camera().camera_info(0)
-    return cfg, VisionFrontEnd(info, camera_mount(cfg), laser_mount_pose2d(cfg), np.ones((8, 8)))
+    return cfg, VisionFrontEnd(info, camera_mount(cfg), laser_mount_pose2d(cfg), np.ones((8, 8)),
+                               VisionConfig(shoe_footprint="box"))
 
 
 def _shoe_contact(
@@ -131,6 +133,14 @@ def test_walking_towards_the_camera_the_toes_are_nearest(sim_front_end, distance
         assert np.linalg.norm(q - truth) < 0.002  # measured < 0.1 mm
         q0 = _corrected(fe, t, None)
         assert q0[0] - truth[0] == pytest.approx(constant_error, abs=0.002)
+
+
+def _rounded(cfg: SimConfig, fe: VisionFrontEnd) -> VisionFrontEnd:
+    return VisionFrontEnd(fe_info(cfg), camera_mount(cfg), laser_mount_pose2d(cfg), np.ones((8, 8)))
+
+
+def fe_info(cfg: SimConfig):
+    return SimulationReader("two-rooms", 0, 1.0, config=cfg).camera().camera_info(0)
 
 
 def test_shoe_geometry_correction_against_the_simulators_shoes(sim_front_end) -> None:

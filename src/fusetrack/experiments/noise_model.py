@@ -384,6 +384,7 @@ def camera_contact_table(
     offset_from: str = "constant",
     heading_std_rad: float = 0.0,
     seed: int = 0,
+    vision_config: Any = None,
 ) -> CameraContactTable:
     """Error of the camera's Z_C from shoe contact points, geometrically (no rendering, no occlusion).
 
@@ -402,7 +403,8 @@ def camera_contact_table(
     camera's axis, lateral from the footprint's lowest corner and edges), the shoes' yaw the direction of a
     straight-line fit to this table's own corrected Z_C of the last second in the world
     (:class:`fusetrack.vision.frontend.WalkingDirection`, the front end's settings), ``heel_offset_m`` along the
-    ray while it is unknown (the first second, a standing person).
+    ray while it is unknown (the first second, a standing person); ``vision_config`` the
+    :class:`~fusetrack.vision.frontend.VisionConfig` whose shoe and walking settings it uses (default: the defaults).
     """
     if offset_from not in ("constant", "shoe_yaw", "walking_direction", "front_end"):
         from fusetrack.errors import ConfigError
@@ -412,9 +414,15 @@ def camera_contact_table(
     from fusetrack.sim.config import SimConfig
     from fusetrack.sim.mount import laser_mount_pose2d
     from fusetrack.sim.truth import prepare_run
-    from fusetrack.vision.frontend import VisionConfig, WalkingDirection, heel_to_axis, shoe_contact_to_axis
+    from fusetrack.vision.frontend import (
+        VisionConfig,
+        WalkingDirection,
+        heel_to_axis,
+        rounded_shoe_contact_to_axis,
+        shoe_contact_to_axis,
+    )
 
-    vcfg = VisionConfig()
+    vcfg = vision_config or VisionConfig()
     # the camera's optical axis on the floor, in the laser frame (both look along base_link's X; the laser's
     # mount yaw turns it): the front end's depth direction
     base = config or SimConfig()
@@ -478,9 +486,9 @@ def camera_contact_table(
                     m = np.mean(heel_to_axis(np.array(floor_pts), np.zeros(2), heel_offset_m), axis=0)
                 elif offset_from == "front_end":
                     fp = np.array(floor_pts)
-                    m = np.mean(fp + shoe_contact_to_axis(np.full(2, fe_dir - lp[2]), forward, np.array(bands),
-                                                          vcfg.shoe_length_m, vcfg.shoe_width_m, vcfg.shoe_forward_m),
-                                axis=0)
+                    to_axis = rounded_shoe_contact_to_axis if vcfg.shoe_footprint == "rounded" else shoe_contact_to_axis
+                    m = np.mean(fp + to_axis(np.full(2, fe_dir - lp[2]), forward, np.array(bands), vcfg.shoe_length_m,
+                                             vcfg.shoe_width_m, vcfg.shoe_forward_m), axis=0)
                 else:
                     off = shoe_nearest_offset(alphas, ppl.shoe_length_m, ppl.shoe_width_m, ppl.shoe_forward_m)
                     m = np.mean([heel_to_axis(np.array([fp]), np.zeros(2), float(o))[0]

@@ -89,6 +89,9 @@ class VisionConfig(BaseModel):
     shoe_length_m: float = Field(0.27, gt=0)
     shoe_width_m: float = Field(0.10, gt=0)
     shoe_forward_m: float = Field(0.07, ge=0)
+    # The footprint's outline: "rounded" (ends half circles of radius W/2, as a real shoe's heel and toe; what the
+    # 10 px cells and the opening leave of a box's corner in a rendered image) or "box" (the simulator's box).
+    shoe_footprint: Literal["rounded", "box"] = "rounded"
     # The walking direction from the Z_C of the last walking_window_s [s] (a straight-line fit of position on
     # time): longer than one step (half a 0.4 m stride at 0.25 m/s, 0.8 s), over which the point between the feet
     # stops and goes; taken only when the fitted speed is at least walking_min_speed_mps [m/s] (where the issue
@@ -162,6 +165,38 @@ def shoe_contact_to_axis(
     t2 = np.minimum(width_m, band / np.maximum(np.abs(cw), 1e-9))
     lateral = corner @ cp + 0.5 * (t1 * (-sl) * (el @ cp) + t2 * (-sw) * (ew @ cp))
     depth = corner @ c
+    return -(depth[:, None] * c[None, :] + lateral[:, None] * cp[None, :])
+
+
+def rounded_shoe_contact_to_axis(
+    direction: ArrayLike,
+    camera_forward: ArrayLike,
+    band_m: ArrayLike,
+    length_m: float,
+    width_m: float,
+    forward_m: float,
+) -> NDArray[np.float64]:
+    """As :func:`shoe_contact_to_axis` for a footprint with rounded ends (``length_m`` × ``width_m`` [m], each end a
+    half circle of radius W/2, centre ``forward_m`` [m] ahead of the axis): its point of least depth along
+    ``camera_forward`` (2,) is on the end cap nearer the camera, W/2 from the cap's centre straight towards it.
+    Depth behind the axis (L/2 − W/2)|cos β| + W/2 − forward·cos β (β the shoe's yaw from the camera's axis),
+    lateral (forward ∓ (L/2 − W/2))·sin β; the cap is symmetric about that point, and the straight side leaving
+    it, seen nearly square-on, stays within ``band_m`` (N,) [m] of its depth for min(L − W, band/|cos β|): the
+    middle of the lowest cells moves half that along the side. The rectangle's corner sticks out past the cap by
+    up to (√2 − 1)·W/2 (2 cm); in a rendered image the 10 px cells, the opening and the cell fill rule take it
+    off (docs/noise.md)."""
+    psi = np.asarray(direction, dtype=np.float64).reshape(-1)
+    band = np.broadcast_to(np.asarray(band_m, dtype=np.float64).reshape(-1), psi.shape)
+    c = np.asarray(camera_forward, dtype=np.float64).reshape(2)
+    c = c / max(float(np.hypot(c[0], c[1])), 1e-12)
+    cp = np.array([-c[1], c[0]])
+    el = np.column_stack([np.cos(psi), np.sin(psi)])
+    cl = el @ c
+    sign = np.where(cl > 0, -1.0, 1.0)  # the nearer end: the heel when the shoe points away from the camera
+    end = forward_m + sign * 0.5 * (length_m - width_m)  # the nearer cap's centre, along the shoe from the axis
+    side = np.minimum(length_m - width_m, band / np.maximum(np.abs(cl), 1e-9))  # the side within the band
+    depth = end * cl - 0.5 * width_m
+    lateral = (end - sign * 0.5 * side) * (el @ cp)
     return -(depth[:, None] * c[None, :] + lateral[:, None] * cp[None, :])
 
 
@@ -291,8 +326,13 @@ class VisionFrontEnd:
             p, up = q[: len(t)], q[len(t) :]
             forward = self._camera_forward
             band = np.abs((up - p) @ forward)
-            p = p + shoe_contact_to_axis(np.full(len(p), direction), forward, band, cfg.shoe_length_m,
-                                         cfg.shoe_width_m, cfg.shoe_forward_m)
+            yaw = np.full(len(p), direction)
+            if cfg.shoe_footprint == "rounded":
+                p = p + rounded_shoe_contact_to_axis(yaw, forward, band, cfg.shoe_length_m, cfg.shoe_width_m,
+                                                     cfg.shoe_forward_m)
+            else:
+                p = p + shoe_contact_to_axis(yaw, forward, band, cfg.shoe_length_m, cfg.shoe_width_m,
+                                             cfg.shoe_forward_m)
         p1, p2 = p[: len(t1)], p[len(t1) :]
         q = self._base_to_laser.transform_points(0.5 * (p1 + p2))
         return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])])
