@@ -21,7 +21,7 @@ from fusetrack.sim.config import SimConfig
 from fusetrack.sim.laser import cast_rays
 from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
 from fusetrack.sim.reader import SimulationReader
-from fusetrack.vision.frontend import VisionFrontEnd, WalkingDirection
+from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd, WalkingDirection
 from fusetrack.vision.projection import project_points
 
 A = 0.06  # the simulator's trouser leg radius [m]
@@ -136,6 +136,7 @@ def test_walking_towards_the_camera_the_toes_are_nearest(sim_front_end, distance
 
 
 def _rounded(cfg: SimConfig, fe: VisionFrontEnd) -> VisionFrontEnd:
+    """A front end like ``fe`` with the default (rounded) footprint."""
     return VisionFrontEnd(fe_info(cfg), camera_mount(cfg), laser_mount_pose2d(cfg), np.ones((8, 8)))
 
 
@@ -144,24 +145,29 @@ def fe_info(cfg: SimConfig):
 
 
 def test_shoe_geometry_correction_against_the_simulators_shoes(sim_front_end) -> None:
-    """Every yaw (10° steps), at 1.3-2.5 m and ±25° bearing, the detector's 10 px cells: the shoe-geometry
-    correction leaves 3.0 cm mean position error (range −0.7 cm, std 2.8: the cells) against 9.9 cm (range
-    −5.2 cm, std 6.4) for the constant heel offset."""
+    """Every yaw (10° steps), at 1.3-2.5 m and ±25° bearing, the detector's 10 px cells on the box's outline: the
+    box's geometry leaves 3.0 cm mean position error (range −0.7 cm, std 2.8: the cells) against 9.9 cm (range
+    −5.2 cm, std 6.4) for the constant heel offset; the rounded footprint (the default: on rendered frames the
+    corners do not show, docs/noise.md) 3.9 cm."""
     cfg, fe = sim_front_end
+    rounded_fe = _rounded(cfg, fe)
     cam = camera_mount(cfg).translation[:2]
-    err = {"yaw": [], "constant": []}
+    err = {"yaw": [], "constant": [], "rounded": []}
     for distance in (1.3, 1.8, 2.5):
         for bearing in np.radians([-25, -10, 0, 10, 25]):
             axis = cam + distance * np.array([math.cos(bearing), math.sin(bearing)])
             truth = _axis_in_laser(cfg, axis)
             for yaw in np.radians(np.arange(0, 360, 10)):
                 t = _shoe_contact(cfg, fe, axis, float(yaw), 10.0)
-                for key, direction in (("yaw", float(yaw)), ("constant", None)):
-                    q = _corrected(fe, t, direction)
+                for key, front_end, direction in (("yaw", fe, float(yaw)), ("constant", fe, None),
+                                                  ("rounded", rounded_fe, float(yaw))):
+                    q = _corrected(front_end, t, direction)
                     err[key].append([math.hypot(*q) - math.hypot(*truth), np.linalg.norm(q - truth)])
-    yaw, const = np.array(err["yaw"]), np.array(err["constant"])
+    yaw, const, rounded = np.array(err["yaw"]), np.array(err["constant"]), np.array(err["rounded"])
     assert abs(yaw[:, 0].mean()) < 0.01 and yaw[:, 1].mean() < 0.035  # measured -0.70 cm, 3.01 cm
     assert const[:, 0].mean() < -0.045 and const[:, 1].mean() > 0.09  # measured -5.2 cm, 9.85 cm
+    # the default rounded footprint on the box's outline: the box's corners stick out past its caps
+    assert -0.025 < rounded[:, 0].mean() < -0.015 and rounded[:, 1].mean() < 0.045  # measured -1.98 cm, 3.89 cm
 
 
 def test_walking_direction_from_positions() -> None:
@@ -181,3 +187,36 @@ def test_walking_direction_from_positions() -> None:
     for k in range(3):
         short.add(int(k / 15 * 1e9), [0.1 * k, 0.0])
     assert short.direction() is None  # too few positions
+
+
+@pytest.mark.slow  # 150 frames of the default look rendered
+def test_rendered_turn_walking_direction_against_the_truth() -> None:
+    """The front end's own walking direction on rendered frames (two-rooms seed 2, 40-50 s, every 15 Hz frame: the
+    person turns and walks across and towards the camera). Against the simulator's truth, the shoe-geometry
+    correction at that direction takes the mean position error of Z_C from 7.4 to 5.6 cm and its bearing bias
+    from +2.1° to 0.0° (measured; seed 0's turn: 8.1 → 6.1 cm, +2.5° → +0.3°); the bounds are near those."""
+    from fusetrack.experiments.fused_tracking import shoe_reference as given_reference
+    from fusetrack.geometry.se2 import Pose2D
+
+    reader = SimulationReader("two-rooms", seed=2, duration_s=51.0)
+    cfg = reader.config
+    ref = given_reference(reader.run.scenario.target.shoe_color, cfg)
+    info = reader.camera().camera_info(0)
+    fes = {m: VisionFrontEnd(info, camera_mount(cfg), laser_mount_pose2d(cfg), ref, VisionConfig(shoe_yaw_from=m))
+           for m in ("constant", "walking_direction")}
+    target = reader.run.scenario.target
+    errors: dict[str, list] = {m: [] for m in fes}
+    for t in reader.camera_times[(reader.camera_times >= 40.0) & (reader.camera_times <= 50.0)]:
+        laser = Pose2D.from_array(reader.run.motion.pose_at(t)[0]).compose(laser_mount_pose2d(cfg))
+        truth = laser.inverse().transform_points(target.truth(np.array([t]))[0, None, :2])[0]
+        image = reader.image_at(float(t), np.random.default_rng(int(t * 1000)))
+        for m, fe in fes.items():
+            for d in fe.push(image, laser, int(round(t * 1e9))):
+                r, phi = d.measurement.z
+                errors[m].append([math.hypot(r * math.cos(phi) - truth[0], r * math.sin(phi) - truth[1]),
+                                  math.remainder(phi - math.atan2(truth[1], truth[0]), 2 * math.pi)])
+    const, walking = np.array(errors["constant"]), np.array(errors["walking_direction"])
+    assert len(const) == len(walking) >= 50  # the same frames give a Z_C (measured 60)
+    assert fes["walking_direction"].last_direction is not None
+    assert walking[:, 0].mean() < 0.065 < const[:, 0].mean()  # measured 5.6 and 7.4 cm
+    assert abs(math.degrees(walking[:, 1].mean())) < 0.75 < 1.5 < math.degrees(const[:, 1].mean())  # 0.0°, +2.1°

@@ -412,6 +412,7 @@ def run_paper_experiment(
                         "runs": n_runs, "seeds": [seed + r for r in range(n_runs)], "duration_s": duration,
                         "particles": list(particles), "scenario": scenario, "paths": str(paths) if paths else None,
                         "detector": "paper", "shoe_model": "given", "wall_s": round(time.perf_counter() - t0, 1),
+                        "front_ends": front_end_settings(),
                         "workers": workers}}
     (out / "results.json").write_text(json.dumps(results_json, indent=2))
     _plot_tables(out / "tables.png", tables, particles)
@@ -505,6 +506,30 @@ def map_runs(fn: Any, tasks: list[dict], workers: int, progress: bool) -> list[d
             bar.close()
 
 
+def front_end_settings() -> dict:
+    """The bias corrections of the front ends these runs use (results.json's ``protocol.front_ends``)."""
+    from fusetrack.laser.legs import LegConfig
+    from fusetrack.vision.frontend import VisionConfig
+
+    legs, vision = LegConfig.model_validate(PAPER_LEG_CONFIG), VisionConfig()
+    return {"laser_arc_correction": legs.arc_correction, "leg_radius_m": legs.leg_radius_m,
+            "camera_shoe_yaw_from": vision.shoe_yaw_from, "camera_shoe_footprint": vision.shoe_footprint,
+            "camera_heel_offset_m": vision.heel_offset_m, "camera_partial_shoe_length_m": vision.partial_shoe_length_m}
+
+
+def _front_ends_sentence(fe: dict | None) -> str:
+    if not fe:
+        return ""
+    laser = ("the laser's arc offset corrected (each leg's COG moved onto its axis, "
+             f"a = {fe['leg_radius_m'] * 100:g} cm)" if fe.get("laser_arc_correction")
+             else "the laser's plain COG (Eq. 1, 4.8 cm short of the legs' axes)")
+    camera = ("the camera's contact points moved to the leg axes from the shoe geometry at the walking direction "
+              f"({fe.get('camera_shoe_footprint')} footprint; {fe.get('camera_heel_offset_m', 0) * 100:g} cm along the "
+              "ray while the direction is unknown)" if fe.get("camera_shoe_yaw_from") == "walking_direction" else
+              f"the camera's contact points moved {fe.get('camera_heel_offset_m', 0) * 100:g} cm along their rays")
+    return f" Front ends' bias corrections (docs/noise.md): {laser}; {camera}."
+
+
 def _fmt(v: Any) -> str:
     return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}"
 
@@ -519,7 +544,8 @@ def _report(res: dict, particles: tuple[int, ...]) -> str:
         "through the product's pipeline (laser front end with the paper's detector, vision front end, tracker) "
         "exactly as `fusetrack track` runs a log. Sensors from the datasheets: SICK LMS-200 (180°, 0.5°, 8 m, "
         "σ = 5 mm + ±15 mm per-beam bias), a 640 × 480 camera at 15 Hz (the simulator's camera model, "
-        "docs/camera.md). The shoe model is given (the paper's). Camera mount: " + res["calibration"]["mount"] + ".",
+        "docs/camera.md). The shoe model is given (the paper's). Camera mount: " + res["calibration"]["mount"] + "."
+        + _front_ends_sentence(p.get("front_ends")),
         "",
         "Mean error = the mean over runs of each run's mean distance of the target track to the true person (laser "
         "steps after 2 s, in W); spread = the standard deviation of every scored step's error, pooled over the runs "
