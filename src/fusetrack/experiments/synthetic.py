@@ -130,13 +130,31 @@ class SyntheticConfig(BaseModel):
     colour_jitter_m: float = Field(0.02, ge=0)  # error of where the shoes are seen [m] (calibration, §5.1)
 
 
-#: The same with both front ends' bias corrections: the laser's arc offset
-#: (:func:`fusetrack.laser.legs.arc_corrected`, ``LegConfig(arc_correction=True)``, off by default) and the
-#: camera's heel offset (:func:`fusetrack.vision.frontend.heel_to_axis`, 6.5 cm, on by default), measured the same way
-#: (noise_model.laser_noise_table(arc_correction=True), camera_contact_table(heel_offset_m=0.065), two-rooms
-#: seeds 0-2 × 4 following distances): residual range bias −0.7 cm (laser, 4735 steps) and −1.4 cm (camera,
-#: 6839 steps), spreads and correlations unchanged.
+#: The same with both front ends' bias corrections, measured the same way (two-rooms seeds 0-2 × 4 following
+#: distances): the laser's arc offset (:func:`fusetrack.laser.legs.arc_corrected`, the closed form
+#: ``arc_cog_offset``; ``LegConfig(arc_correction=True)``, on in the paper experiment's detector, off by default
+#: for the learned detector of real logs), noise_model.laser_noise_table(arc_correction=True): residual range bias
+#: −0.68 cm (4735 steps), std 1.27 cm, lag-1 0.69 / 0.63; and the camera's contact points moved to the leg axes
+#: from the shoe geometry at the walking direction (:func:`fusetrack.vision.frontend.rounded_shoe_contact_to_axis`,
+#: the front end's default), camera_contact_table(offset_from="front_end"): residual range bias −1.57 cm (6839
+#: steps; the simulator's box corners stick out past the rounded footprint), range std 1.05 / 1.68 / 2.56 / 2.63 /
+#: 3.68 cm at 1.2 / 1.6 / 2.0 / 2.4 / 2.8 m (2.33 cm overall, against 2.96 with the constant heel offset: the
+#: direction-dependent offset was part of the spread; fitted 0.1 cm + 1.13 cm per m), bearing std 0.95° (1.6°),
+#: lag-1 0.36 / 0.77 (0.62 / 0.92).
 CORRECTED_ERRORS: dict[str, object] = {
+    "laser_bias_r_m": -0.0068,
+    "laser_noise_corr": (0.69, 0.63),
+    "camera_bias_r_m": -0.0157,
+    "camera_noise_corr": (0.36, 0.77),
+    "camera_sigma_r0_m": 0.001,
+    "camera_sigma_r_per_m": 0.0113,
+    "camera_sigma_phi_rad": 0.0165,
+}
+
+#: The corrections as they were before the shoe geometry (issue 7): the constant 6.5 cm heel offset along the ray
+#: (camera_contact_table(heel_offset_m=0.065): −1.43 cm, lag-1 0.62 / 0.92, spreads unchanged) and the laser's
+#: arc correction by a constant π·a/4 (−0.74 cm); for comparison (``with_measured_errors(corrected="constant")``).
+CONSTANT_OFFSET_ERRORS: dict[str, object] = {
     "laser_bias_r_m": -0.0074,
     "laser_noise_corr": (0.69, 0.63),
     "camera_bias_r_m": -0.0143,
@@ -154,10 +172,14 @@ MEASURED_ERRORS: dict[str, object] = {
 }
 
 
-def with_measured_errors(config: SyntheticConfig | None = None, *, corrected: bool = False) -> SyntheticConfig:
+def with_measured_errors(
+    config: SyntheticConfig | None = None, *, corrected: bool | Literal["constant"] = False
+) -> SyntheticConfig:
     """``config`` (default settings if ``None``) with the measured biases and correlations of MEASURED_ERRORS,
-    or, ``corrected``, of CORRECTED_ERRORS (the front ends with their bias corrections)."""
-    return (config or SyntheticConfig()).model_copy(update=CORRECTED_ERRORS if corrected else MEASURED_ERRORS)
+    or, ``corrected``, of CORRECTED_ERRORS (the front ends with their bias corrections; ``"constant"``: of
+    CONSTANT_OFFSET_ERRORS, the corrections before the shoe geometry)."""
+    update = CONSTANT_OFFSET_ERRORS if corrected == "constant" else CORRECTED_ERRORS if corrected else MEASURED_ERRORS
+    return (config or SyntheticConfig()).model_copy(update=update)
 
 class TruthLike(Protocol):
     """What is used of :class:`fusetrack.sim.truth.TruthRun`."""
