@@ -397,7 +397,8 @@ def run_paper_experiment(
     through = fig8_diagnosis(fig8_member["series"])
     fig8 = {"scenario": scenario, "seed": seed, "filter": keep_fig8, "mean_m": through["mean_m"],
             "max_m": through["max_m"], "coverage": fig8_member["coverage"],
-            "below_12cm_fraction": through.get("below_fraction"), "throughout": through}
+            "below_12cm_fraction": through.get("below_fraction"), "throughout": through,
+            "front_end_errors": front_end_errors(fig8_member["series"])}
     fig9 = {"scenario": "two-rooms-crossing", "seed": CROSSING_SEED}
     for key, name in (("FPF@100", "with_colour"), ("FPF@100-blind", "colour_blind"), ("LPF@100", "laser_only")):
         m = cross["members"][key]
@@ -506,6 +507,21 @@ def map_runs(fn: Any, tasks: list[dict], workers: int, progress: bool) -> list[d
             bar.close()
 
 
+def front_end_errors(series: dict) -> dict:
+    """How far each front end's detections of the person are from the truth on a kept run (the Fig. 8 run's
+    ``laser_near_m`` and ``camera_near_m``: the nearest detection within ``SEEN_M`` of the person per laser step):
+    ``{"laser": {"steps", "detected", "mean_m", "p95_m"}, "camera": {...}}``. What the LPF and the VPF each get."""
+    out = {}
+    for name, key in (("laser", "laser_near_m"), ("camera", "camera_near_m")):
+        d = np.asarray(series.get(key, []), dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            seen = np.isfinite(d) & (d < SEEN_M)
+        out[name] = {"steps": int(len(d)), "detected": int(seen.sum()),
+                     "mean_m": round(float(d[seen].mean()), 4) if seen.any() else None,
+                     "p95_m": round(float(np.percentile(d[seen], 95)), 4) if seen.any() else None}
+    return out
+
+
 def front_end_settings() -> dict:
     """The bias corrections of the front ends these runs use (results.json's ``protocol.front_ends``)."""
     from fusetrack.laser.legs import LegConfig
@@ -583,6 +599,14 @@ def _report(res: dict, particles: tuple[int, ...]) -> str:
     lines += [f"| §5.4: with colour, error < 0.08 m beside B, and never on B | {'holds' if ok9 else 'does not hold'} | "
               f"beside B {_fmt(f9['beside_b_mean_m'])} m; steps on B: with colour {wc['steps_on_other']}, colour-blind "
               f"{f9['colour_blind']['steps_on_other']}, laser only {f9['laser_only']['steps_on_other']} |", ""]
+    fe_err = f8.get("front_end_errors")
+    if fe_err and fe_err["laser"]["mean_m"] is not None and fe_err["camera"]["mean_m"] is not None:
+        la, ca = fe_err["laser"], fe_err["camera"]
+        lines += [f"What each filter gets (the Fig. 8 run, the detections of the person within {SEEN_M:g} m of the "
+                  f"truth, per laser step): the laser's {la['mean_m']:.3f} m from the person on average (p95 "
+                  f"{la['p95_m']:.3f} m) on {la['detected']} of {la['steps']} steps, the camera's {ca['mean_m']:.3f} m "
+                  f"(p95 {ca['p95_m']:.3f} m) on {ca['detected']}: the camera-only VPF against the laser-only LPF "
+                  "follows from these (a VPF/LPF claim that fails fails on the camera's accuracy).", ""]
     lines += fig8_explained(f8)
     diag = res.get("diagnosis") or {}
     if diag:
