@@ -68,7 +68,9 @@ class VisionConfig(BaseModel):
     # A shoe region smaller than the other shows part of its shoe (the rest hidden behind the near leg or outside
     # the image): its contact point is anywhere along the hidden length, (1 - f)·L with f its area over the
     # other's, a uniform error of std (1 - f)·L/√12 in the floor plane, added to Z_C's covariance (half of it:
-    # Z_C is the midpoint). L, the shoe's length [m] (EU 42); None: off.
+    # Z_C is the midpoint). L, the shoe's length [m] (EU 42); None: off. Measured (docs/experiments.md, Fig. 8,
+    # FPF N = 100): max error 0.153 / 0.215 → 0.113 / 0.150 m on seeds 0-1, held out 0.258 / 0.147 / 0.234 →
+    # 0.201 / 0.150 / 0.105 m on seeds 5-7; off by default until the tables are measured with it.
     partial_shoe_length_m: float | None = Field(None, gt=0)
     # Colour evidence: a person's shoes occupy a floor square of this half side around their position [m],
     # up to this height [m].
