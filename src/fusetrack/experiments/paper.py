@@ -68,6 +68,12 @@ VPF_NOT_MUCH_WORSE = 1.35  # "VPF is not much worse than LPF": VPF/LPF at most t
 EKF_ABOUT_EQUAL = 0.10  # "FPF ≈ EKF at N = 50": within 10 %
 FIG8_LIMIT_M = 0.12
 FIG9_LIMIT_M = 0.08
+#: The paper's leg detector in these runs corrects the arc offset (laser.legs.arc_corrected: the COG of a leg's
+#: visible arc is π·a/4 + a²/(3d) short of its axis, 4.8 cm at a = 6 cm). Right here: the detector sees only
+#: moving points (no static clutter, whose shift along the beam is what made the correction give false tracks on
+#: the real negative_2 bag with the learned detector, which keeps it off), and the legs are the simulator's
+#: round trouser legs of that radius (a task's ``leg_config`` replaces it; {"arc_correction": False}: Eq. 1's COG).
+PAPER_LEG_CONFIG: dict = {"arc_correction": True}
 
 
 @dataclass(frozen=True)
@@ -147,13 +153,26 @@ def run_once(task: dict) -> dict:
         from fusetrack.geometry.transform3d import Transform3D
 
         laser_T_camera = Transform3D.from_matrix(np.asarray(laser_T_camera))
-    camera = CameraSetup(IMAGE, CAMERA_INFO, laser_T_camera=laser_T_camera, reference=reference)
+    vision_config = None
+    if task.get("vision_config"):  # settings of the vision front end other than its defaults (a dict)
+        from fusetrack.vision.frontend import VisionConfig
+
+        vision_config = VisionConfig.model_validate(task["vision_config"])
+    camera = CameraSetup(IMAGE, CAMERA_INFO, laser_T_camera=laser_T_camera, reference=reference,
+                         vision_config=vision_config)
+    from fusetrack.config import FusetrackConfig
+    from fusetrack.laser.legs import LegConfig
+
+    # the paper's leg detector's settings: PAPER_LEG_CONFIG, or the task's own (a dict)
+    leg_config = task.get("leg_config")
+    stages = FusetrackConfig(legs=LegConfig.model_validate(PAPER_LEG_CONFIG if leg_config is None else leg_config))
     stats: dict = {}
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         scorer = _Fig8Scorer(truth, group, [LASER in tracker_sensors(t) for t in trackers])
-        for step in run_pipeline(reader, group, "/scan", "/odom", camera=camera, detector="paper", stats=stats):
+        for step in run_pipeline(reader, group, "/scan", "/odom", camera=camera, detector="paper", stats=stats,
+                                 stages=stages):
             scorer.consume(step)
     stamps, truths, estimates = scorer.stamps, scorer.truths, scorer.estimates
     laser_near, camera_near, fused_laser = scorer.laser_near, scorer.camera_near, scorer.fused_laser
@@ -378,7 +397,8 @@ def run_paper_experiment(
     through = fig8_diagnosis(fig8_member["series"])
     fig8 = {"scenario": scenario, "seed": seed, "filter": keep_fig8, "mean_m": through["mean_m"],
             "max_m": through["max_m"], "coverage": fig8_member["coverage"],
-            "below_12cm_fraction": through.get("below_fraction"), "throughout": through}
+            "below_12cm_fraction": through.get("below_fraction"), "throughout": through,
+            "front_end_errors": front_end_errors(fig8_member["series"])}
     fig9 = {"scenario": "two-rooms-crossing", "seed": CROSSING_SEED}
     for key, name in (("FPF@100", "with_colour"), ("FPF@100-blind", "colour_blind"), ("LPF@100", "laser_only")):
         m = cross["members"][key]
@@ -393,6 +413,7 @@ def run_paper_experiment(
                         "runs": n_runs, "seeds": [seed + r for r in range(n_runs)], "duration_s": duration,
                         "particles": list(particles), "scenario": scenario, "paths": str(paths) if paths else None,
                         "detector": "paper", "shoe_model": "given", "wall_s": round(time.perf_counter() - t0, 1),
+                        "front_ends": front_end_settings(),
                         "workers": workers}}
     (out / "results.json").write_text(json.dumps(results_json, indent=2))
     _plot_tables(out / "tables.png", tables, particles)
@@ -486,6 +507,45 @@ def map_runs(fn: Any, tasks: list[dict], workers: int, progress: bool) -> list[d
             bar.close()
 
 
+def front_end_errors(series: dict) -> dict:
+    """How far each front end's detections of the person are from the truth on a kept run (the Fig. 8 run's
+    ``laser_near_m`` and ``camera_near_m``: the nearest detection within ``SEEN_M`` of the person per laser step):
+    ``{"laser": {"steps", "detected", "mean_m", "p95_m"}, "camera": {...}}``. What the LPF and the VPF each get."""
+    out = {}
+    for name, key in (("laser", "laser_near_m"), ("camera", "camera_near_m")):
+        d = np.asarray(series.get(key, []), dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            seen = np.isfinite(d) & (d < SEEN_M)
+        out[name] = {"steps": int(len(d)), "detected": int(seen.sum()),
+                     "mean_m": round(float(d[seen].mean()), 4) if seen.any() else None,
+                     "p95_m": round(float(np.percentile(d[seen], 95)), 4) if seen.any() else None}
+    return out
+
+
+def front_end_settings() -> dict:
+    """The bias corrections of the front ends these runs use (results.json's ``protocol.front_ends``)."""
+    from fusetrack.laser.legs import LegConfig
+    from fusetrack.vision.frontend import VisionConfig
+
+    legs, vision = LegConfig.model_validate(PAPER_LEG_CONFIG), VisionConfig()
+    return {"laser_arc_correction": legs.arc_correction, "leg_radius_m": legs.leg_radius_m,
+            "camera_shoe_yaw_from": vision.shoe_yaw_from, "camera_shoe_footprint": vision.shoe_footprint,
+            "camera_heel_offset_m": vision.heel_offset_m, "camera_partial_shoe_length_m": vision.partial_shoe_length_m}
+
+
+def _front_ends_sentence(fe: dict | None) -> str:
+    if not fe:
+        return ""
+    laser = ("the laser's arc offset corrected (each leg's COG moved onto its axis, "
+             f"a = {fe['leg_radius_m'] * 100:g} cm)" if fe.get("laser_arc_correction")
+             else "the laser's plain COG (Eq. 1, 4.8 cm short of the legs' axes)")
+    camera = ("the camera's contact points moved to the leg axes from the shoe geometry at the walking direction "
+              f"({fe.get('camera_shoe_footprint')} footprint; {fe.get('camera_heel_offset_m', 0) * 100:g} cm along the "
+              "ray while the direction is unknown)" if fe.get("camera_shoe_yaw_from") == "walking_direction" else
+              f"the camera's contact points moved {fe.get('camera_heel_offset_m', 0) * 100:g} cm along their rays")
+    return f" Front ends' bias corrections (docs/noise.md): {laser}; {camera}."
+
+
 def _fmt(v: Any) -> str:
     return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.3f}"
 
@@ -500,7 +560,8 @@ def _report(res: dict, particles: tuple[int, ...]) -> str:
         "through the product's pipeline (laser front end with the paper's detector, vision front end, tracker) "
         "exactly as `fusetrack track` runs a log. Sensors from the datasheets: SICK LMS-200 (180°, 0.5°, 8 m, "
         "σ = 5 mm + ±15 mm per-beam bias), a 640 × 480 camera at 15 Hz (the simulator's camera model, "
-        "docs/camera.md). The shoe model is given (the paper's). Camera mount: " + res["calibration"]["mount"] + ".",
+        "docs/camera.md). The shoe model is given (the paper's). Camera mount: " + res["calibration"]["mount"] + "."
+        + _front_ends_sentence(p.get("front_ends")),
         "",
         "Mean error = the mean over runs of each run's mean distance of the target track to the true person (laser "
         "steps after 2 s, in W); spread = the standard deviation of every scored step's error, pooled over the runs "
@@ -538,6 +599,14 @@ def _report(res: dict, particles: tuple[int, ...]) -> str:
     lines += [f"| §5.4: with colour, error < 0.08 m beside B, and never on B | {'holds' if ok9 else 'does not hold'} | "
               f"beside B {_fmt(f9['beside_b_mean_m'])} m; steps on B: with colour {wc['steps_on_other']}, colour-blind "
               f"{f9['colour_blind']['steps_on_other']}, laser only {f9['laser_only']['steps_on_other']} |", ""]
+    fe_err = f8.get("front_end_errors")
+    if fe_err and fe_err["laser"]["mean_m"] is not None and fe_err["camera"]["mean_m"] is not None:
+        la, ca = fe_err["laser"], fe_err["camera"]
+        lines += [f"What each filter gets (the Fig. 8 run, the detections of the person within {SEEN_M:g} m of the "
+                  f"truth, per laser step): the laser's {la['mean_m']:.3f} m from the person on average (p95 "
+                  f"{la['p95_m']:.3f} m) on {la['detected']} of {la['steps']} steps, the camera's {ca['mean_m']:.3f} m "
+                  f"(p95 {ca['p95_m']:.3f} m) on {ca['detected']}: the camera-only VPF against the laser-only LPF "
+                  "follows from these (a VPF/LPF claim that fails fails on the camera's accuracy).", ""]
     lines += fig8_explained(f8)
     diag = res.get("diagnosis") or {}
     if diag:
