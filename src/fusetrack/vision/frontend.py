@@ -29,6 +29,7 @@ from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import Detection
 from fusetrack.vision.colour import ColourFrame, back_project, check_image
 from fusetrack.vision.projection import check_intrinsics, intersect_floor, project_checked, rays_checked
+from fusetrack.vision.shoe_prior import ShoePrior
 from fusetrack.vision.shoes import (
     ShoeConfig,
     ShoeDetection,
@@ -133,6 +134,7 @@ class VisionFrontEnd:
         back_project(np.zeros((1, 1, 3), np.uint8), self.reference)  # validates the reference (InputError)
         #: The last image's shoe detection (None when nothing was found), for inspection and plots.
         self.last: ShoeDetection | None = None
+        self._prior: ShoePrior | None = None  # the shape prior's tables (vision.shoe_prior), made on first use
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -216,7 +218,22 @@ class VisionFrontEnd:
         if self.config.reject_border and cut:
             return False
         height = self.object_height(region)
-        return bool(np.isfinite(height) and height <= self.config.max_object_height_m)
+        if not (np.isfinite(height) and height <= self.config.max_object_height_m):
+            return False
+        sc = self.config.shoes
+        return self.prior.fits(region.bbox, region.area, sc.min_shoe_fill, 2.0)
+
+    @property
+    def prior(self) -> ShoePrior:
+        """The shape prior of this camera (:mod:`fusetrack.vision.shoe_prior`), made on first use."""
+        if self._prior is None:
+            sc = self.config.shoes
+            self._prior = ShoePrior(self.K, self.D, self.base_T_camera, self.width, self.height,
+                                    sc.shoe_length_m, sc.shoe_width_m, sc.shoe_height_m)
+        return self._prior
+
+    def _pair(self, a: ShoeRegion, b: ShoeRegion) -> bool:
+        return self.prior.pair_distance(a.bbox, b.bbox) <= self.config.shoes.max_feet_apart_m
 
     # ------------------------------------------------------------------ per image
     def frame(self, image: object) -> ColourFrame:
@@ -237,7 +254,7 @@ class VisionFrontEnd:
     def detect(self, image: object) -> ShoeDetection | None:
         """The target's shoes in ``image`` (Image, CompressedImage, (H, W, 3) uint8 BGR or its :meth:`frame`), or
         None."""
-        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept)
+        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair)
 
     def push(
         self, image: object, laser_pose_world: Pose2D | None = None, stamp_ns: int | None = None

@@ -63,6 +63,15 @@ class ShoeConfig(BaseModel):
     # Below this colour confidence (the share of the reference this image can show as shoe) nothing is detected:
     # the colour cannot tell the target from the floor here (no detection rather than a guess) [-].
     min_confidence: float = Field(0.25, ge=0, le=1)
+    # Shape prior (vision.shoe_prior, used by the front end, which knows the ground projection): the largest shoe,
+    # a box this long, wide and high [m], at a region's floor contact bounds the region's image size; a region
+    # smaller than min_shoe_fill of that envelope's area is a speck [-]; the two shoes' floor contacts are at most
+    # max_feet_apart_m apart (a walking step and a foot) [m].
+    shoe_length_m: float = Field(0.32, gt=0)
+    shoe_width_m: float = Field(0.13, gt=0)
+    shoe_height_m: float = Field(0.12, gt=0)
+    min_shoe_fill: float = Field(0.04, ge=0, lt=1)
+    max_feet_apart_m: float = Field(1.0, gt=0)
 
 
 @dataclass(frozen=True)
@@ -287,21 +296,37 @@ def _split_columns(cells: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray
     return left, right
 
 
+def _choose(kept: list[ShoeRegion], pair: Callable[[ShoeRegion, ShoeRegion], bool] | None) -> list[ShoeRegion]:
+    """The shoes among the kept regions (largest first): the two largest, or with a ``pair`` test the pair it
+    accepts with the most pixels together (one person's two feet); none accepted: the largest alone."""
+    if pair is None or len(kept) < 2:
+        return kept[:2]
+    best: tuple[int, int, int] | None = None
+    for i in range(len(kept)):
+        for j in range(i + 1, len(kept)):
+            total = kept[i].area + kept[j].area
+            if (best is None or total > best[0]) and pair(kept[i], kept[j]):
+                best = (total, i, j)
+    return kept[:1] if best is None else [kept[best[1]], kept[best[2]]]
+
+
 def detect_shoes(
     image: ArrayLike,
     reference: ArrayLike,
     config: ShoeConfig | None = None,
     accept: Callable[[ShoeRegion], bool] | None = None,
+    pair: Callable[[ShoeRegion, ShoeRegion], bool] | None = None,
 ) -> ShoeDetection | None:
     """The target's shoes in a BGR image (H, W, 3) uint8, or None when no candidate is kept.
 
     ``reference`` (m, m) the target's H-S histogram; ``accept`` an optional extra test per region (see
-    :func:`find_candidates`). Raises :class:`fusetrack.errors.InputError` for an empty or malformed image
-    or reference.
+    :func:`find_candidates`); ``pair`` an optional test of two kept regions being one person's two shoes (the
+    front end's: their floor contacts close enough); without it the two largest kept regions are the shoes.
+    Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
     candidates, seen, confidence = _find(image, reference, cfg, accept)
-    kept = [r for r in candidates if r.kept][:2]
+    kept = _choose([r for r in candidates if r.kept], pair)
     if not kept or confidence < cfg.min_confidence:
         return None
     c = cfg.cell_px
