@@ -419,6 +419,21 @@ class ColourFrame:
         lut = self._lut_u8(ref, value, scale_to_max).astype(np.float32) / np.float32(255.0)
         return lambda v0, v1, u0, u1: cv2.LUT(codes[v0:v1, u0:u1], lut)
 
+    def counts_projector(
+        self, table: ArrayLike, scale_to_max: bool = True
+    ) -> tuple[Callable[[int, int, int, int], NDArray], float, int]:
+        """:meth:`projector` as the integers ``cv2.calcBackProject`` writes (0-255, uint8) and their scale 1/255, so
+        that sums over boxes are exact integers (an integral image of int32, 3× cheaper than of float64); with the
+        frame's fallback (no codes) the float32 back-projection and scale 1. Also the integral's ``sdepth``."""
+        import cv2
+
+        ref, value = self._check(table)
+        codes = self._codes_for(value)
+        if codes is None:
+            return self.projector(ref, scale_to_max), 1.0, cv2.CV_64F
+        lut = self._lut_u8(ref, value, scale_to_max)
+        return (lambda v0, v1, u0, u1: cv2.LUT(codes[v0:v1, u0:u1], lut)), 1.0 / 255.0, cv2.CV_32S
+
     def at_least(self, table: ArrayLike, level: float) -> NDArray[np.uint8]:
         """(H, W) uint8, 1 where ``back_project(table, scale_to_max=False) >= level``, else 0 (one ``cv2.LUT``)."""
         import cv2

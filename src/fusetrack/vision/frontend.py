@@ -217,11 +217,11 @@ class VisionFrontEnd:
         cut = u0 <= 0 or v0 <= 0 or u0 + w >= self.width or v0 + hgt >= self.height
         if self.config.reject_border and cut:
             return False
-        height = self.object_height(region)
-        if not (np.isfinite(height) and height <= self.config.max_object_height_m):
+        # the shape prior (a table look-up) before the height (two rays): most candidates are specks
+        if not self.prior.fits(region.bbox, region.area, self.config.shoes.min_shoe_fill, 2.0):
             return False
-        sc = self.config.shoes
-        return self.prior.fits(region.bbox, region.area, sc.min_shoe_fill, 2.0)
+        height = self.object_height(region)
+        return bool(np.isfinite(height) and height <= self.config.max_object_height_m)
 
     @property
     def prior(self) -> ShoePrior:
@@ -339,7 +339,8 @@ def _colour_evidence(
     import cv2
 
     ref = np.asarray(reference, dtype=np.float64)
-    back_projection = frame.projector(ref)  # computed per call where the boxes are, not over the whole image
+    # computed per call where the boxes are, not over the whole image; as calcBackProject's integers (scale 1/255)
+    back_projection, bp_scale, sdepth = frame.counts_projector(ref)
     m_ref = _expected_backprojection(ref)
     # How far colour can tell the target here (vision.shoes.likelihood_table): with confidence c the distances are
     # pulled towards 1 (no evidence), D' = 1 − c (1 − D): equal everywhere at c = 0, so the filter's colour weight
@@ -380,17 +381,17 @@ def _colour_evidence(
         if not np.any(good):
             return out
         a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
-        # The integral image (the float32 back-projection summed in float64: exact sums, whatever the span) of the
+        # The integral image (the back-projection's integers summed in int32: exact sums, whatever the span) of the
         # boxes' span only, or of the whole image, made once, when they span most of it.
         u_min, v_min, u_max, v_max = int(a0.min()), int(b0.min()), int(a1.max()), int(b1.max())
         if (u_max - u_min) * (v_max - v_min) > 0.5 * hgt * wid:
             if not whole:
-                whole.append(cv2.integral(back_projection(0, hgt, 0, wid), sdepth=cv2.CV_64F))
+                whole.append(cv2.integral(back_projection(0, hgt, 0, wid), sdepth=sdepth))
             integral, u_min, v_min = whole[0], 0, 0
         else:
-            integral = cv2.integral(back_projection(v_min, v_max, u_min, u_max), sdepth=cv2.CV_64F)
+            integral = cv2.integral(back_projection(v_min, v_max, u_min, u_max), sdepth=sdepth)
         a0, a1, b0, b1 = a0 - u_min, a1 - u_min, b0 - v_min, b1 - v_min
-        total = integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]
+        total = (integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]) * bp_scale
         mean = total / area[good]
         f = np.clip(mean / m_ref, 0.0, 1.0)
         out[good] = 1.0 - confidence * (1.0 - np.sqrt(np.clip(1.0 - np.sqrt(f), 0.0, 1.0)))

@@ -29,7 +29,7 @@ from fusetrack.vision.projection import intersect_floor, project_checked, rays_c
 #: Side of the grid of contact pixels the envelope is tabulated on [px].
 GRID_PX = 16
 #: Headings of the shoe box tried per contact (0 … 180°, the box is symmetric) [-].
-HEADINGS = 12
+HEADINGS = 8
 
 
 @dataclass(frozen=True)
@@ -105,11 +105,13 @@ class ShoePrior:
         self._w = box_w.reshape(shape)
         self._h = box_h.reshape(shape)
         self._floor = np.where(good[:, None], floor, np.nan).reshape(*shape, 2)
+        self._rows, self._cols = shape
+        # nested lists: a per-region look-up of a Python float is ~10x cheaper than indexing numpy arrays
+        self._area_l, self._w_l, self._h_l = self._area.tolist(), self._w.tolist(), self._h.tolist()
 
     def envelope(self, u: float, v: float) -> Envelope:
         """The :class:`Envelope` at contact pixel (u, v) [px] (the nearest grid point)."""
-        j = min(max(int(u // GRID_PX), 0), self._area.shape[1] - 1)
-        i = min(max(int(v // GRID_PX), 0), self._area.shape[0] - 1)
+        i, j = self._index(u, v)
         return Envelope(float(self._area[i, j]), float(self._w[i, j]), float(self._h[i, j]), self._floor[i, j])
 
     @staticmethod
@@ -123,12 +125,17 @@ class ShoePrior:
         area at least ``min_fill`` of the envelope's, and area, width at most ``max_pair`` times the envelope's
         (two shoes touching in the image make one region) and height at most the envelope's. False above the
         horizon."""
-        env = self.envelope(*self.contact_pixel(bbox))
-        if not env.area > 0:
+        u0, v0, w, h = bbox
+        i, j = self._index(u0 + 0.5 * (w - 1), v0 + h - 0.5)
+        env_area = self._area_l[i][j]
+        if not env_area > 0:
             return False
-        _, _, w, h = bbox
-        return (min_fill * env.area <= area_px <= max_pair * env.area and w <= max_pair * env.width
-                and h <= env.height)
+        return (min_fill * env_area <= area_px <= max_pair * env_area and w <= max_pair * self._w_l[i][j]
+                and h <= self._h_l[i][j])
+
+    def _index(self, u: float, v: float) -> tuple[int, int]:
+        """The grid cell (row, column) of pixel (u, v) [px]: the nearest grid point, clipped to the table."""
+        return (min(max(int(v // GRID_PX), 0), self._rows - 1), min(max(int(u // GRID_PX), 0), self._cols - 1))
 
     def pair_distance(self, a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> float:
         """Floor distance [m] between the contacts of two regions' bounding boxes (NaN above the horizon)."""
@@ -137,9 +144,18 @@ class ShoePrior:
         return float(np.hypot(*(pa - pb)))
 
 
-def _hull_areas(uv: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Area [px²] of the convex hull of each of N point sets (N, 8, 2) (``cv2.convexHull`` + ``cv2.contourArea``)."""
-    import cv2
+#: The six faces of the box of ``ShoePrior``'s corners (index z·4 + a·2 + b for a, b, z in {0, 1}), each in cyclic order.
+_FACES = np.array([[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]])
 
-    pts = uv.astype(np.float32)
-    return np.array([cv2.contourArea(cv2.convexHull(p)) for p in pts])
+
+def _hull_areas(uv: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Image area [px²] of the silhouette of each of N projected boxes (N, 8, 2) (corner order of ``_FACES``).
+
+    The faces of a convex body seen from a point tile its silhouette twice, once by the faces turned towards the
+    camera and once by those turned away (a ray through the silhouette enters and leaves the body once), so the
+    silhouette's area is half the sum of the faces' unsigned projected (shoelace) areas: exact, and one vectorised
+    sum instead of a convex hull per box."""
+    q = uv[:, _FACES]  # (N, 6, 4, 2)
+    x, y = q[..., 0], q[..., 1]
+    signed = 0.5 * np.sum(x * np.roll(y, -1, axis=2) - np.roll(x, -1, axis=2) * y, axis=2)  # (N, 6)
+    return 0.5 * np.abs(signed).sum(axis=1)
