@@ -22,7 +22,6 @@ Pixels are OpenCV's ``(u, v)`` [px], u right, v down, the centre of the top-left
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -79,8 +78,7 @@ class ShoeConfig(BaseModel):
 class ShoeRegion:
     """One candidate region: ``bbox`` (u0, v0, width, height) [px]; ``mask`` (height, width) bool inside the
     bbox; ``area`` [px]; ``centroid`` (2,) (u, v) [px]; ``histogram`` (m, m) H-S (or the reference's shape), sum 1;
-    ``colour_distance`` D_B to the reference [-]; ``kept`` whether it passed the colour and caller tests. A region
-    the caller's test refused is not coloured: zero histogram, NaN distance."""
+    ``colour_distance`` D_B to the reference [-]; ``kept`` whether it passed the colour and caller tests."""
 
     bbox: tuple[int, int, int, int]
     mask: NDArray[np.bool_]
@@ -183,18 +181,10 @@ def _find(
             continue
         m = cv2.moments(sub, binaryImage=True)  # the centroid: first moments / area, exact sums of pixel indices
         centroid = np.array([u0 + m["m10"] / m["m00"], v0 + m["m01"] / m["m00"]])
-        if accept is not None:
-            # the caller's test first (the front end's looks at the box and the area only): a region it refuses is
-            # not kept whatever its colour, so its histogram is not made (NaN distance, zero histogram)
-            bare = ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, np.zeros(reference.shape), math.nan)
-            if not accept(bare):
-                out.append(bare)
-                if len(out) == cfg.max_candidates:
-                    break
-                continue
         hist = frame.histogram(value, sub, (u0, v0, w, h))
         dist = distance_to_target(hist)
-        kept = dist < cfg.max_colour_distance
+        region = ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist)
+        kept = dist < cfg.max_colour_distance and (accept is None or bool(accept(region)))
         out.append(ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept))
         if len(out) == cfg.max_candidates:
             break
