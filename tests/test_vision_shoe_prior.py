@@ -11,7 +11,6 @@ import pytest
 
 from fusetrack.sim.config import SimConfig
 from fusetrack.sim.mount import camera_mount
-from fusetrack.sim.reader import SimulationReader
 from fusetrack.vision.projection import camera_matrix, check_intrinsics, project_points
 from fusetrack.vision.shoe_prior import ShoePrior
 from fusetrack.vision.shoes import ShoeConfig, ShoeRegion, _choose

@@ -144,7 +144,7 @@ class ShoePrior:
         return float(np.hypot(*(pa - pb)))
 
 
-#: The six faces of the box of ``ShoePrior``'s corners (index z·4 + a·2 + b for a, b, z in {0, 1}), each in cyclic order.
+#: The six faces of the box of ``ShoePrior``'s corners (index z·4 + a·2 + b, a, b, z in {0, 1}), in cyclic order.
 _FACES = np.array([[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]])
 
 
