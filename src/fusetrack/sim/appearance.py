@@ -1,5 +1,6 @@
 """The realistic look of the simulated camera (issue 10): what shoes, trousers and floors look like, and the camera
-effects that make a frame hard (``camera.look = "realistic"``, the default; ``"plain"`` is the look before).
+effects that make a frame hard (``camera.look = "realistic"``; ``"plain"``, the look before, is still the
+default: docs/camera.md).
 
 * **Shoes** (:data:`SHOE_PALETTE`): black, white, grey, brown, navy and coloured trainers; most two-tone (a sole of
   another colour), some with laces or a logo. A shoe is drawn as boxes: the upper, a sole box 6 mm larger around

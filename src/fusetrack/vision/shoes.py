@@ -70,7 +70,7 @@ class ShoeConfig(BaseModel):
     shoe_length_m: float = Field(0.32, gt=0)
     shoe_width_m: float = Field(0.13, gt=0)
     shoe_height_m: float = Field(0.12, gt=0)
-    min_shoe_fill: float = Field(0.04, ge=0, lt=1)
+    min_shoe_fill: float = Field(0.02, ge=0, lt=1)
     max_feet_apart_m: float = Field(1.0, gt=0)
 
 
