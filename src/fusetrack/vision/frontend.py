@@ -31,6 +31,7 @@ from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import Detection
 from fusetrack.vision.colour import ColourFrame, back_project, check_image
 from fusetrack.vision.projection import check_intrinsics, intersect_floor, project_checked, rays_checked
+from fusetrack.vision.shoe_prior import ShoePrior
 from fusetrack.vision.shoes import (
     ShoeConfig,
     ShoeDetection,
@@ -294,6 +295,7 @@ class VisionFrontEnd:
                                         self.config.walking_min_frames)
         #: The walking direction [rad] in base_link the last Z_C was corrected with (None: heel_offset_m).
         self.last_direction: float | None = None
+        self._prior: ShoePrior | None = None  # the shape prior's tables (vision.shoe_prior), made on first use
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -401,8 +403,23 @@ class VisionFrontEnd:
         cut = u0 <= 0 or v0 <= 0 or u0 + w >= self.width or v0 + hgt >= self.height
         if self.config.reject_border and cut:
             return False
+        # the shape prior (a table look-up) before the height (two rays): most candidates are specks
+        if not self.prior.fits(region.bbox, region.area, self.config.shoes.min_shoe_fill, 2.0):
+            return False
         height = self.object_height(region)
         return bool(np.isfinite(height) and height <= self.config.max_object_height_m)
+
+    @property
+    def prior(self) -> ShoePrior:
+        """The shape prior of this camera (:mod:`fusetrack.vision.shoe_prior`), made on first use."""
+        if self._prior is None:
+            sc = self.config.shoes
+            self._prior = ShoePrior(self.K, self.D, self.base_T_camera, self.width, self.height,
+                                    sc.shoe_length_m, sc.shoe_width_m, sc.shoe_height_m)
+        return self._prior
+
+    def _pair(self, a: ShoeRegion, b: ShoeRegion) -> bool:
+        return self.prior.pair_distance(a.bbox, b.bbox) <= self.config.shoes.max_feet_apart_m
 
     # ------------------------------------------------------------------ per image
     def frame(self, image: object) -> ColourFrame:
@@ -423,7 +440,7 @@ class VisionFrontEnd:
     def detect(self, image: object) -> ShoeDetection | None:
         """The target's shoes in ``image`` (Image, CompressedImage, (H, W, 3) uint8 BGR or its :meth:`frame`), or
         None."""
-        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept)
+        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair)
 
     def push(
         self,
@@ -533,7 +550,8 @@ def _colour_evidence(
     import cv2
 
     ref = np.asarray(reference, dtype=np.float64)
-    back_projection = frame.projector(ref)  # computed per call where the boxes are, not over the whole image
+    # computed per call where the boxes are, not over the whole image; as calcBackProject's integers (scale 1/255)
+    back_projection, bp_scale, sdepth = frame.counts_projector(ref)
     m_ref = _expected_backprojection(ref)
     # How far colour can tell the target here (vision.shoes.likelihood_table): with confidence c the distances are
     # pulled towards 1 (no evidence), D' = 1 − c (1 − D): equal everywhere at c = 0, so the filter's colour weight
@@ -574,17 +592,17 @@ def _colour_evidence(
         if not np.any(good):
             return out
         a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
-        # The integral image (the float32 back-projection summed in float64: exact sums, whatever the span) of the
+        # The integral image (the back-projection's integers summed in int32: exact sums, whatever the span) of the
         # boxes' span only, or of the whole image, made once, when they span most of it.
         u_min, v_min, u_max, v_max = int(a0.min()), int(b0.min()), int(a1.max()), int(b1.max())
         if (u_max - u_min) * (v_max - v_min) > 0.5 * hgt * wid:
             if not whole:
-                whole.append(cv2.integral(back_projection(0, hgt, 0, wid), sdepth=cv2.CV_64F))
+                whole.append(cv2.integral(back_projection(0, hgt, 0, wid), sdepth=sdepth))
             integral, u_min, v_min = whole[0], 0, 0
         else:
-            integral = cv2.integral(back_projection(v_min, v_max, u_min, u_max), sdepth=cv2.CV_64F)
+            integral = cv2.integral(back_projection(v_min, v_max, u_min, u_max), sdepth=sdepth)
         a0, a1, b0, b1 = a0 - u_min, a1 - u_min, b0 - v_min, b1 - v_min
-        total = integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]
+        total = (integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]) * bp_scale
         mean = total / area[good]
         f = np.clip(mean / m_ref, 0.0, 1.0)
         out[good] = 1.0 - confidence * (1.0 - np.sqrt(np.clip(1.0 - np.sqrt(f), 0.0, 1.0)))
