@@ -98,10 +98,10 @@ def test_detections_without_a_leg_count_keep_the_m_of_n_rules() -> None:
 @pytest.mark.slow
 def test_moving_robot_benchmark_reaches_leigh_et_al(shared_data: Path) -> None:
     """Leigh et al.'s own protocol (bearings -80..12°, every scan a frame; FPF, 100 particles, seed 0).
-    Measured with the graded seen-through cue: MOTA 10.5 %, MOTP 0.139 m, 22 matches, 111 misses, 8 false
-    positives, 0 ID switches; seeds 1-4: 10.5, 11.3, 12.0, 12.0 % (the binary cue: 9.0, 9.0, 9.8, 10.5, 10.5 %).
-    Leigh et al.: 10.2 %, 0.15 m, 2 ID switches. The margin is one error: 133 person-frames, each error 0.75
-    points (one more false positive at seed 0 is 9.8 %)."""
+    Measured with the graded seen-through cue and the filters' compiled normals: MOTA 11.3 %, MOTP 0.137 m, 22
+    matches, 111 misses, 7 false positives, 0 ID switches; seeds 1-9: 9.0, 11.3, 11.3, 12.0, 12.0, 11.3, 10.5,
+    12.0, 12.0 % (docs/tracking_real.md §4). Leigh et al.: 10.2 %, 0.15 m, 2 ID switches. The margin is one or
+    two errors: 133 person-frames, each error 0.75 points."""
     from fusetrack.evaluation.benchmark import LEIGH_2015, LEIGH_SECTOR_DEG, evaluate_benchmark
 
     bag = shared_data / "leg_tracker_benchmarks" / "general_tracking_moving_1.bag.zip"
@@ -110,7 +110,7 @@ def test_moving_robot_benchmark_reaches_leigh_et_al(shared_data: Path) -> None:
         result = evaluate_benchmark(bag, sector_deg=LEIGH_SECTOR_DEG, all_scans=True)
     assert result["objects"] == 133
     assert result["matches"] >= 21  # measured 22 (the binary cue: 20)
-    assert result["MOTA"] > LEIGH_2015["moving"]["MOTA"]  # measured 10.5 %: Leigh et al.'s 10.2 % is one error below
+    assert result["MOTA"] > LEIGH_2015["moving"]["MOTA"]  # measured 11.3 %: Leigh et al.'s 10.2 % is two errors below
     assert result["MOTP_m"] <= LEIGH_2015["moving"]["MOTP_m"]
     assert result["id_switches"] <= LEIGH_2015["moving"]["id_switches"]
 
@@ -119,7 +119,8 @@ def test_moving_robot_benchmark_reaches_leigh_et_al(shared_data: Path) -> None:
 @pytest.mark.parametrize("topic", ["/left_scan", "/rear_scan", "/right_scan"])
 def test_no_people_few_false_track_seconds(shared_data: Path, topic: str) -> None:
     """negative_2 (no people), no odometry: issue 6's target is at most 5 false track-seconds per minute.
-    Measured (seed 0): 0.55, 0.0, 2.5 (the binary seen-through cue: 0.0, 0.0, 2.08; before: 4.2, 1.4, 3.9)."""
+    Measured (seed 0): 0.55, 0.0, 3.47 (before the compiled normals 2.5; the binary seen-through cue: 0.0, 0.0,
+    2.08; before issue 6's confirmation: 4.2, 1.4, 3.9)."""
     from fusetrack.io import open_reader
     from fusetrack.track_log import track_stream
 
