@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from collections import deque
+from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -32,6 +33,7 @@ from fusetrack.laser.scan_match import (
     _transform,
     ordered_normals,
 )
+from fusetrack.messages import LaserScan
 
 #: Widest bearing gap [rad] between two consecutive projected points still joined into one surface segment.
 _MAX_SEGMENT_RAD = 0.5
@@ -273,7 +275,8 @@ def _kernels() -> SimpleNamespace:
 class _Backend:
     """PMICP's three inner steps on one reference, compiled (numba) or numpy."""
 
-    def __init__(self, pol: _Polar, cur: _Points, ok: NDArray[np.bool_], s_max: int, compiled: bool) -> None:
+    def __init__(self, ref: _Reference, cur: _Points, s_max: int, compiled: bool) -> None:
+        pol, ok = ref.polar, ref.ok
         self.pol, self.cur, self.ok, self.s_max = pol, cur, ok, s_max
         self.k = _kernels() if compiled else None
         self.r_cur = np.full(len(pol.ranges), np.inf)
@@ -283,11 +286,7 @@ class _Backend:
         self.hp, self.gp = np.zeros((2, 2)), np.zeros(2)
         self.stats = np.zeros(4)
         if compiled:
-            self.ux = np.ascontiguousarray(pol.u[:, 0])
-            self.uy = np.ascontiguousarray(pol.u[:, 1])
-            self.nx = np.ascontiguousarray(np.nan_to_num(pol.normals[:, 0]))
-            self.ny = np.ascontiguousarray(np.nan_to_num(pol.normals[:, 1]))
-            self.inc = np.ascontiguousarray(np.where(ok, pol.incidence, 1.0))
+            self.ux, self.uy, self.nx, self.ny, self.inc = ref.compiled_arrays()
             self.pts = np.ascontiguousarray(cur.points)
             self.join = np.ascontiguousarray(cur.joinable)
 
@@ -312,6 +311,82 @@ class _Backend:
         else:
             _normal_equations_np(self.pol.ranges, self.r_cur, self.pol, self.ok, gate, scale, x, y, self.hs,
                                  self.gs, self.hp, self.gp, self.stats)
+
+
+@dataclass
+class _Reference:
+    """A prepared reference: its usable points, and (on first use) its polar layout, the bearings on fitted
+    surfaces and the compiled kernels' arrays; computed once per reference and settings (:func:`_reference`)."""
+
+    points: _Points
+    cfg: ScanMatchConfig
+    _polar: tuple | None = None
+    _arrays: tuple | None = None
+
+    @property
+    def polar(self) -> _Polar:
+        return self._polar_ok()[0]
+
+    @property
+    def ok(self) -> NDArray[np.bool_]:
+        return self._polar_ok()[1]
+
+    def _polar_ok(self) -> tuple[_Polar, NDArray[np.bool_]]:
+        if self._polar is None:
+            pol = _polar_reference(self.points, self.cfg)
+            with np.errstate(invalid="ignore"):
+                ok = (np.isfinite(pol.ranges) & np.isfinite(pol.incidence)
+                      & (np.abs(pol.incidence) >= self.cfg.min_incidence_cos))
+            self._polar = (pol, ok)
+        return self._polar
+
+    def compiled_arrays(self) -> tuple[NDArray[np.float64], ...]:
+        """(ux, uy, nx, ny, incidence) contiguous, NaN normals as 0 and the incidence 1 off the fitted bearings."""
+        if self._arrays is None:
+            pol, ok = self._polar_ok()
+            self._arrays = (
+                np.ascontiguousarray(pol.u[:, 0]),
+                np.ascontiguousarray(pol.u[:, 1]),
+                np.ascontiguousarray(np.nan_to_num(pol.normals[:, 0])),
+                np.ascontiguousarray(np.nan_to_num(pol.normals[:, 1])),
+                np.ascontiguousarray(np.where(ok, pol.incidence, 1.0)),
+            )
+        return self._arrays
+
+
+@dataclass
+class _CacheEntry:
+    key: tuple
+    ranges: NDArray[np.float32]  # copies: a caller may reuse its arrays
+    mask: NDArray[np.bool_] | None
+    reference: _Reference = field(repr=False)
+
+
+#: The last few scan references (a localiser matches every scan against one keyframe until the next one).
+_REFERENCES: deque[_CacheEntry] = deque(maxlen=4)
+
+
+def _reference(obj: ScanLike, mask: NDArray[np.bool_] | None, cfg: ScanMatchConfig) -> _Reference:
+    """The prepared reference of a scan (or point set) and mask under ``cfg``. A scan's is kept
+    (:data:`_REFERENCES`) and given back when a later call has a scan of the same geometry, ranges and mask
+    (compared by value, not identity) and the same settings: the keyframe's normals and polar layout are then
+    computed once, not once per scan matched against it."""
+    if not isinstance(obj, LaserScan):
+        return _Reference(_prepare(obj, mask, cfg, "reference"), cfg)
+    m = None if mask is None else np.asarray(mask)
+    key = (
+        float(obj.angle_min), float(obj.angle_increment), float(obj.range_min), float(obj.range_max),
+        obj.ranges.dtype.str, obj.ranges.shape, None if m is None else (m.dtype.str, m.shape),
+        cfg.min_range_m, cfg.max_range_m, cfg.segment_max_gap_m, cfg.polar_resolution_deg, cfg.normal_half_window,
+        cfg.min_incidence_cos,
+    )
+    for entry in _REFERENCES:
+        if (entry.key == key and np.array_equal(entry.ranges, obj.ranges, equal_nan=True)
+                and (m is None or np.array_equal(entry.mask, m))):
+            return entry.reference
+    ref = _Reference(_prepare(obj, mask, cfg, "reference"), cfg)
+    _REFERENCES.append(_CacheEntry(key, obj.ranges.copy(), None if m is None else m.copy(), ref))
+    return ref
 
 
 def _best_shift(cost: NDArray[np.float64], cnt: NDArray[np.int64], min_pairs: int) -> float | None:
@@ -348,7 +423,8 @@ def pmicp(
     """
     cfg = config or ScanMatchConfig()
     guess = initial_guess or Pose2D()
-    ref = _prepare(reference, reference_mask, cfg, "reference")
+    prepared = _reference(reference, reference_mask, cfg)
+    ref = prepared.points
     cur = _prepare(current, current_mask, cfg, "current")
     method = "pmicp"
     if len(ref.points) < cfg.min_points:
@@ -356,14 +432,13 @@ def pmicp(
     if len(cur.points) < cfg.min_points:
         return _failed(guess, cfg, f"current has {len(cur.points)} usable points (< {cfg.min_points})", method,
                        len(cur.points))
-    pol = _polar_reference(ref, cfg)
-    with np.errstate(invalid="ignore"):
-        ok = np.isfinite(pol.ranges) & np.isfinite(pol.incidence) & (np.abs(pol.incidence) >= cfg.min_incidence_cos)
-    if ok.sum() < cfg.min_points:
-        return _failed(guess, cfg, f"reference has {int(ok.sum())} points on fitted surfaces (< {cfg.min_points})",
+    pol, ok = prepared.polar, prepared.ok
+    n_ok = int(ok.sum())
+    if n_ok < cfg.min_points:
+        return _failed(guess, cfg, f"reference has {n_ok} points on fitted surfaces (< {cfg.min_points})",
                        method, len(cur.points))
     s_max = max(1, int(round(math.radians(cfg.search_window_deg) / pol.inc)))
-    be = _Backend(pol, cur, ok, s_max, compiled)
+    be = _Backend(prepared, cur, s_max, compiled)
     x, y, th = guess.x, guess.y, guess.theta
     schedule = _Schedule(cfg)
     converged = False
