@@ -280,9 +280,7 @@ class LaserFrontEnd:
                     self._history[k] = (stamps[k], old, old_pose, rho)
                 points = np.concatenate([leg.points for leg in legs])
                 owner = np.repeat(np.arange(len(legs)), [len(leg.points) for leg in legs])
-                inside = inside_free_space(
-                    old, old_pose.between(pose).transform_points(points), SEEN_THROUGH_MARGIN_M, 2, rho
-                )
+                inside = inside_free_space(old, points, SEEN_THROUGH_MARGIN_M, 2, rho, pose=old_pose.between(pose))
                 counts = np.bincount(owner, minlength=len(legs))
                 with np.errstate(invalid="ignore"):
                     f = np.bincount(owner, weights=inside, minlength=len(legs)) / counts
@@ -339,8 +337,7 @@ class LaserFrontEnd:
         r = s1.ranges[valid].astype(np.float64)
         local = np.column_stack([r * np.cos(a), r * np.sin(a)])
         cfg = self.motion.config
-        hit = inside_free_space(s2, l2.pose.between(l1.pose).transform_points(local), cfg.margin_m,
-                                cfg.neighbour_beams)
+        hit = inside_free_space(s2, local, cfg.margin_m, cfg.neighbour_beams, pose=l2.pose.between(l1.pose))
         static = valid.copy()
         static[np.flatnonzero(valid)[hit]] = False
         for leg in legs or ():

@@ -32,20 +32,26 @@ called moving because of a beam that measured nothing. Only S2's valid beams can
 **How it is computed.** Every free polygon is star-shaped about its sensor (each edge spans one beam
 step as seen from the sensor), so the point-in-polygon test is a lookup, not a ray-crossing count: a
 point's bearing in the scan's frame gives the two beams it falls between, and it is inside if it is
-nearer than the polygon there. numpy over all points at once (N points × 2k beams), no Python loop per
-point: ≈ 0.2 ms per 361-beam scan, both tests.
+nearer than the polygon there. One compiled pass over the points (numba, :func:`_inside_nb`; the numpy
+version :func:`_inside_np` is its reference, and they agree bit for bit: the same libm ``atan2``, ``hypot``,
+``cos`` and ``sin``, the same order of operations); the points' move into the scan's frame is part of the
+pass. :class:`MotionDetector` computes each scan's polygon radii once (a scan is S1 of one window and S3 of
+another).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
+from types import SimpleNamespace
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
+from fusetrack._jit import jit_kernels
 from fusetrack.errors import InputError
 from fusetrack.geometry.se2 import Pose2D
 from fusetrack.messages import LaserScan
@@ -103,6 +109,9 @@ def inside_free_space(
     margin_m: float,
     neighbour_beams: int = 1,
     rho: NDArray[np.float64] | None = None,
+    *,
+    pose: Pose2D | None = None,
+    compiled: bool = True,
 ) -> NDArray[np.bool_]:
     """Which points (M, 2) [m, in ``scan``'s frame] lie inside its free polygon by ``margin_m`` [m].
 
@@ -111,6 +120,9 @@ def inside_free_space(
     (:func:`free_space_ranges`, computed when not given). With k = 1 each chord of the polygon is replaced
     by the nearer of its two ends; see the module doc. Returns (M,) bool. Points outside the scan's field
     are outside (a 360° scan closes through the sensor between its last and first beam).
+
+    ``pose``: the points are given in another frame, and ``pose`` (that frame in ``scan``'s) moves them first
+    (the same numbers as ``pose.transform_points(points)``). ``compiled=False``: the numpy reference.
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     n = scan.n_beams
@@ -123,8 +135,22 @@ def inside_free_space(
     if not inc > 0.0:
         raise InputError(f"scan at {scan.stamp_ns} ns: angle_increment {inc!r} must be positive")
     k = max(int(neighbour_beams), 1)
+    if not compiled:
+        if pose is not None:
+            p = pose.transform_points(p)
+        return _inside_np(p, rho, float(scan.angle_min), inc, float(margin_m), k, out)
+    x, y, th, move = (pose.x, pose.y, pose.theta, True) if pose is not None else (0.0, 0.0, 0.0, False)
+    _kernels().inside(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), x, y, th, move,
+                      np.ascontiguousarray(rho, dtype=np.float64), float(scan.angle_min), inc, float(margin_m), k, out)
+    return out
+
+
+def _inside_np(p: NDArray[np.float64], rho: NDArray[np.float64], angle_min: float, inc: float, margin_m: float,
+               k: int, out: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """:func:`inside_free_space` in numpy (the reference of :func:`_inside_nb`), into ``out``."""
+    n = len(rho)
     r = np.hypot(p[:, 0], p[:, 1])
-    u = np.mod(np.arctan2(p[:, 1], p[:, 0]) - scan.angle_min, TWO_PI) / inc  # fractional beam index
+    u = np.mod(np.arctan2(p[:, 1], p[:, 0]) - angle_min, TWO_PI) / inc  # fractional beam index
     idx = np.flatnonzero(u <= n - 1)
     if len(idx) == 0:
         return out
@@ -134,15 +160,44 @@ def inside_free_space(
     return out
 
 
+def _inside_nb(px, py, x, y, th, move, rho, angle_min, inc, margin_m, k, out):  # noqa: ANN001, ANN202 - numba kernel
+    """Compiled :func:`_inside_np`, the points (px, py) first moved by (x, y, th) when ``move``."""
+    n = rho.shape[0]
+    c, s = math.cos(th), math.sin(th)
+    for j in range(px.shape[0]):
+        qx, qy = px[j], py[j]
+        if move:
+            qx, qy = c * px[j] - s * py[j] + x, s * px[j] + c * py[j] + y
+        u = ((math.atan2(qy, qx) - angle_min) % TWO_PI) / inc
+        if not u <= n - 1:  # outside the field (or NaN)
+            out[j] = False
+            continue
+        i = min(int(math.floor(u)), n - 2)
+        m = rho[min(max(i + 1 - k, 0), n - 1)]
+        for b in range(i + 2 - k, i + k + 1):
+            v = rho[min(max(b, 0), n - 1)]
+            if m == m and not v >= m:  # the minimum, NaN propagating as numpy's
+                m = v
+        out[j] = math.hypot(qx, qy) < m - margin_m
+
+
+@functools.cache
+def _kernels() -> SimpleNamespace:
+    """The compiled free-space test, on first use."""
+    return jit_kernels("the motion detector", inside=_inside_nb)
+
+
 def moving_mask(
     scans: tuple[LaserScan, LaserScan, LaserScan],
     poses: tuple[Pose2D, Pose2D, Pose2D],
     config: MotionConfig | None = None,
+    rho: tuple[NDArray[np.float64] | None, NDArray[np.float64] | None] = (None, None),
 ) -> NDArray[np.bool_]:
     """Moving beams (N,) bool of the middle scan S2 of three consecutive scans (SPEC §1.1).
 
     ``poses``: each scan's laser pose in one world frame (map), e.g. scan-matched. A beam is moving when
     its valid end point, put in S1's (S3's) frame, is inside S1's (S3's) free polygon by ``margin_m``.
+    ``rho``: S1's and S3's polygon radii when known (:func:`free_space_ranges`).
     """
     cfg = config or MotionConfig()
     s1, s2, s3 = scans
@@ -151,9 +206,9 @@ def moving_mask(
     a = s2.angles()[valid]
     r = s2.ranges[valid].astype(np.float64)
     local = np.column_stack([r * np.cos(a), r * np.sin(a)])
-    hit = inside_free_space(s1, p1.between(p2).transform_points(local), cfg.margin_m, cfg.neighbour_beams)
+    hit = inside_free_space(s1, local, cfg.margin_m, cfg.neighbour_beams, rho[0], pose=p1.between(p2))
     if cfg.use_left_test:
-        hit |= inside_free_space(s3, p3.between(p2).transform_points(local), cfg.margin_m, cfg.neighbour_beams)
+        hit |= inside_free_space(s3, local, cfg.margin_m, cfg.neighbour_beams, rho[1], pose=p3.between(p2))
     out = np.zeros(s2.n_beams, dtype=bool)
     out[valid] = hit
     return out
@@ -170,7 +225,7 @@ class MotionDetector:
 
     def __init__(self, config: MotionConfig | None = None) -> None:
         self.config = config or MotionConfig()
-        self._window: deque[tuple[LaserScan, Pose2D]] = deque(maxlen=3)
+        self._window: deque[tuple[LaserScan, Pose2D, NDArray[np.float64]]] = deque(maxlen=3)  # with ρ
         self.middle_pose: Pose2D | None = None
 
     def reset(self) -> None:
@@ -186,9 +241,9 @@ class MotionDetector:
                 raise InputError(f"scan at {scan.stamp_ns} ns: earlier than the previous scan ({gap_ns} ns)")
             if gap_ns > self.config.max_gap_s * 1e9:
                 self._window.clear()
-        self._window.append((scan, pose))
+        self._window.append((scan, pose, free_space_ranges(scan)))
         if len(self._window) < 3:
             return None
-        (s1, q1), (s2, q2), (s3, q3) = self._window
+        (s1, q1, r1), (s2, q2, _), (s3, q3, r3) = self._window
         self.middle_pose = q2
-        return MotionResult(s2, moving_mask((s1, s2, s3), (q1, q2, q3), self.config))
+        return MotionResult(s2, moving_mask((s1, s2, s3), (q1, q2, q3), self.config, (r1, r3)))
