@@ -26,15 +26,18 @@ between two odometry poses O₁, O₂ is B⁻¹ (O₁⁻¹ O₂) B.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from fusetrack._jit import jit_kernels
 from fusetrack.errors import InputError
 from fusetrack.geometry.se2 import Pose2D, compose_arrays, wrap_angle
 from fusetrack.laser.config import MapConfig, ScanMatchConfig
@@ -83,6 +86,59 @@ def _reason_key(reason: str) -> str:
     return re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "N", reason)
 
 
+def _cell_rows_nb(px, py, voxel, known, known_rows, keys, rows):  # noqa: ANN001, ANN202 - numba kernel
+    """Each point's cell key (``keys``) and its row (``rows``: −1 for a cell not in ``known``, the sorted keys
+    with their rows ``known_rows``); returns the number of points in new cells."""
+    missing = 0
+    n = known.shape[0]
+    for j in range(px.shape[0]):
+        key = ((np.int64(math.floor(px[j] / voxel)) + _KEY_OFFSET) << 32) | (np.int64(math.floor(py[j] / voxel))
+                                                                            + _KEY_OFFSET)
+        keys[j] = key
+        lo, hi = 0, n
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if known[mid] < key:
+                lo = mid + 1
+            else:
+                hi = mid
+        if lo < n and known[lo] == key:
+            rows[j] = known_rows[lo]
+        else:
+            rows[j] = -1
+            missing += 1
+    return missing
+
+
+def _accumulate_nb(px, py, rows, sums, counts, scan_sums, scan_counts):  # noqa: ANN001, ANN202 - numba kernel
+    """Add a scan's points to their rows' sums and counts: first the scan's own sum per row (its points in
+    order, from 0), then that into the map's, so a cell's mean is the same whatever the order of the cells."""
+    touched = np.empty(rows.shape[0], dtype=np.int64)
+    nt = 0
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        if scan_counts[r] == 0:
+            touched[nt] = r
+            nt += 1
+        scan_sums[r, 0] += px[j]
+        scan_sums[r, 1] += py[j]
+        scan_counts[r] += 1
+    for t in range(nt):
+        r = touched[t]
+        sums[r, 0] += scan_sums[r, 0]
+        sums[r, 1] += scan_sums[r, 1]
+        counts[r] += scan_counts[r]
+        scan_sums[r, 0] = 0.0
+        scan_sums[r, 1] = 0.0
+        scan_counts[r] = 0
+
+
+@functools.cache
+def _map_kernels() -> SimpleNamespace:
+    """The compiled voxel-map kernels, on first use."""
+    return jit_kernels("the static map", cell_rows=_cell_rows_nb, accumulate=_accumulate_nb)
+
+
 class LaserLocaliser:
     """Scan-matching localisation and a voxel map of the static points (module docstring).
 
@@ -118,10 +174,15 @@ class LaserLocaliser:
         self._scaled_configs: dict[int, ScanMatchConfig] = {}
         self._decimation_cache: list[tuple] = []  # the last two (scan, mask, decimated scan, decimated mask)
         self._since_recovery = 1 << 30  # failed scans since the last recovery attempt
-        # Voxel map: cell key → row; per-row sums of x, y and point counts.
-        self._cells: dict[int, int] = {}
+        # Voxel map: the cells' keys in ascending order with each one's row; per-row sums of x, y and point
+        # counts (rows in the order the cells were first seen); a scan's own sums per row (zero between scans).
+        self._n_cells = 0
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._key_rows = np.zeros(0, dtype=np.int64)
         self._sums = np.zeros((1024, 2))
         self._counts = np.zeros(1024, dtype=np.int64)
+        self._scan_sums = np.zeros((1024, 2))
+        self._scan_counts = np.zeros(1024, dtype=np.int64)
 
     # ------------------------------------------------------------------------------------------------ state
     @property
@@ -413,35 +474,35 @@ class LaserLocaliser:
         a = scan.angles()[use]
         rr = r[use].astype(np.float64)
         pts = pose.transform_points(np.column_stack([rr * np.cos(a), rr * np.sin(a)]))
-        cell = np.floor(pts / self.config.voxel_m).astype(np.int64)
-        keys = ((cell[:, 0] + _KEY_OFFSET) << 32) | (cell[:, 1] + _KEY_OFFSET)
-        ukeys, inv = np.unique(keys, return_inverse=True)
-        sx = np.bincount(inv, weights=pts[:, 0])
-        sy = np.bincount(inv, weights=pts[:, 1])
-        cnt = np.bincount(inv)
-        rows = np.empty(len(ukeys), dtype=np.int64)
-        cells = self._cells
-        for i, k in enumerate(ukeys.tolist()):
-            row = cells.get(k)
-            if row is None:
-                row = cells[k] = len(cells)
-            rows[i] = row
-        if len(cells) > len(self._counts):
-            grow = max(len(cells), 2 * len(self._counts))
-            self._sums = np.vstack([self._sums, np.zeros((grow - len(self._sums), 2))])
-            self._counts = np.concatenate([self._counts, np.zeros(grow - len(self._counts), dtype=np.int64)])
-        self._sums[rows, 0] += sx
-        self._sums[rows, 1] += sy
-        self._counts[rows] += cnt
+        keys = np.empty(len(pts), dtype=np.int64)
+        rows = np.empty(len(pts), dtype=np.int64)
+        k = _map_kernels()
+        px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+        missing = k.cell_rows(px, py, float(self.config.voxel_m), self._keys, self._key_rows, keys, rows)
+        if missing:  # new cells: rows in ascending order of their keys, after the existing ones
+            lost = rows < 0
+            new = np.unique(keys[lost])
+            at = np.searchsorted(self._keys, new)
+            self._keys = np.insert(self._keys, at, new)
+            self._key_rows = np.insert(self._key_rows, at, self._n_cells + np.arange(len(new)))
+            rows[lost] = self._n_cells + np.searchsorted(new, keys[lost])
+            self._n_cells += len(new)
+            if self._n_cells > len(self._counts):
+                grow = max(self._n_cells, 2 * len(self._counts))
+                self._sums = np.vstack([self._sums, np.zeros((grow - len(self._sums), 2))])
+                self._counts = np.concatenate([self._counts, np.zeros(grow - len(self._counts), dtype=np.int64)])
+                self._scan_sums = np.zeros_like(self._sums)
+                self._scan_counts = np.zeros_like(self._counts)
+        k.accumulate(px, py, rows, self._sums, self._counts, self._scan_sums, self._scan_counts)
 
     def map_points(self) -> NDArray[np.float64]:
         """The static map: one point per occupied ``voxel_m`` cell, the mean of its points, (M, 2) [m] in W."""
-        n = len(self._cells)
+        n = self._n_cells
         return self._sums[:n] / self._counts[:n, None] if n else np.zeros((0, 2))
 
     def map_counts(self) -> NDArray[np.int64]:
         """Points averaged into each map cell (M,), in the order of :meth:`map_points`."""
-        return self._counts[: len(self._cells)].copy()
+        return self._counts[: self._n_cells].copy()
 
     # ------------------------------------------------------------------------------------------------ export
     def save_map_csv(self, path: str | Path) -> Path:

@@ -16,6 +16,42 @@ from fusetrack.messages import LaserScan
 
 ScanLike = LaserScan | NDArray[np.float64]
 
+try:  # numpy's own LAPACK gufuncs behind np.linalg.solve / inv / eigvalsh, without their checks (small matrices)
+    from numpy.linalg import _umath_linalg as _lapack
+except ImportError:  # pragma: no cover - a numpy without it: the public functions
+    _lapack = None
+
+
+def _lapack_solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.linalg.solve(a, b)`` for a float64 (n, n) and (n,): numpy's own LAPACK call without the wrapper's
+    checks (the same numbers); a singular matrix goes to ``np.linalg.solve``, which raises as before."""
+    if _lapack is not None:
+        with np.errstate(all="ignore"):
+            x = _lapack.solve1(a, b, signature="dd->d")
+        if np.isfinite(x).all():
+            return x
+    return np.linalg.solve(a, b)
+
+
+def _lapack_inv(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.linalg.inv(a)`` for a float64 (n, n), as :func:`_lapack_solve`."""
+    if _lapack is not None:
+        with np.errstate(all="ignore"):
+            x = _lapack.inv(a, signature="d->d")
+        if np.isfinite(x).all():
+            return x
+    return np.linalg.inv(a)
+
+
+def _lapack_eigvalsh(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``np.linalg.eigvalsh(a)`` (lower triangle) for a finite float64 (n, n), as :func:`_lapack_solve`."""
+    if _lapack is not None and np.isfinite(a).all():
+        with np.errstate(all="ignore"):
+            w = _lapack.eigvalsh_lo(a, signature="d->d")
+        if np.isfinite(w).all():
+            return w
+    return np.linalg.eigvalsh(a)
+
 #: Largest coarse-phase step that counts as "settled": the fine phase starts below it [m].
 _COARSE_SETTLED_M = 0.01
 #: Coarse iterations at most before the fine phase starts anyway [-].
@@ -47,7 +83,8 @@ class MatchResult:
 
     def translation_sigma_max(self) -> float:
         """Standard deviation [m] along the least constrained translation direction."""
-        return float(math.sqrt(max(np.linalg.eigvalsh(self.covariance[:2, :2])[-1], 0.0)))
+        c = np.ascontiguousarray(self.covariance[:2, :2], dtype=np.float64)
+        return float(math.sqrt(max(_lapack_eigvalsh(c)[-1], 0.0)))
 
 
 # ----------------------------------------------------------------------------------------------------------- inputs
@@ -231,8 +268,17 @@ def kdtree_normals(points: NDArray[np.float64], neighbours: int, max_dist_m: flo
 
 def _solve(h: NDArray[np.float64], g: NDArray[np.float64]) -> NDArray[np.float64]:
     """Solve H δ = g, damped along directions H does not constrain (a single wall: no step along it)."""
-    scale = max(float(np.trace(h)), 1e-300)
-    return np.linalg.solve(h + np.eye(len(g)) * 1e-9 * scale, g)
+    n = len(g)
+    d = np.array(h, dtype=np.float64)  # h + eye · 1e-9 · trace, written out (the same numbers, fewer calls)
+    diag = d.ravel()[:: n + 1].tolist()
+    trace = 0.0
+    for v in diag:
+        trace += v
+    add = 1e-9 * max(trace, 1e-300)
+    d += 0.0  # as adding the eye's zeros: -0.0 becomes 0.0
+    for i in range(n):
+        d[i, i] = diag[i] + add
+    return _lapack_solve(d, np.asarray(g, dtype=np.float64))
 
 
 def _covariance_from(info_w: NDArray[np.float64], sum_w: float, sum_we2: float,
@@ -240,7 +286,7 @@ def _covariance_from(info_w: NDArray[np.float64], sum_w: float, sum_we2: float,
     """Covariance (3, 3) from the weighted Gauss-Newton matrix Σ w JᵀJ and the weighted residual sums."""
     sigma2 = max(sum_we2 / max(sum_w - 3.0, 1.0), cfg.min_sigma_m**2)
     prior = np.diag(1.0 / np.diag(_prior_covariance(cfg)))
-    cov = np.linalg.inv(info_w / sigma2 + prior)
+    cov = _lapack_inv(np.ascontiguousarray(info_w / sigma2 + prior, dtype=np.float64))
     return 0.5 * (cov + cov.T)
 
 
