@@ -40,16 +40,19 @@ odometry's own) at the first scan; without them it is the identity (odometry tak
 from __future__ import annotations
 
 import bisect
+import functools
 import time
 import warnings
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
+from fusetrack._jit import jit_kernels
 from fusetrack.errors import InputError
 from fusetrack.filters.base import LASER, RangeBearing
 from fusetrack.geometry.frames import FrameTree
@@ -74,6 +77,28 @@ SEEN_THROUGH_LOOKBACK_S = (0.5, 1.0, 1.5)
 SEEN_THROUGH_MARGIN_M = 0.1
 #: Odometry kept for interpolation [messages]: 2 s at 100 Hz.
 _ODOM_HISTORY = 200
+
+
+def _near_any_nb(pts, centres, limit2, out):  # noqa: ANN001, ANN202 - numba kernel
+    """``out[i]``: the squared distance of ``pts[i]`` (M, 2) to its nearest centre (C, 2) is below ``limit2``
+    (the same sums as numpy's ``((p - c) ** 2).sum(-1).min()``)."""
+    for i in range(pts.shape[0]):
+        best = np.inf
+        for j in range(centres.shape[0]):
+            dx = pts[i, 0] - centres[j, 0]
+            dy = pts[i, 1] - centres[j, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < best or d2 != d2:
+                best = d2
+                if d2 != d2:
+                    break
+        out[i] = best < limit2
+
+
+@functools.cache
+def _kernels() -> SimpleNamespace:
+    """The front end's compiled kernel, on first use."""
+    return jit_kernels("the laser front end", near_any=_near_any_nb)
 
 
 class FrontEndWarning(UserWarning):
@@ -270,6 +295,7 @@ class LaserFrontEnd:
             self._history.popleft()
         if legs and self._history:
             stamps = np.array([h[0] for h in self._history])
+            points = counts = owner = None
             for lookback in SEEN_THROUGH_LOOKBACK_S:
                 k = int(np.argmin(np.abs(stamps - (stamp - lookback * 1e9))))
                 if abs(stamps[k] - (stamp - lookback * 1e9)) > 0.25e9 or stamps[k] >= stamp:
@@ -278,10 +304,11 @@ class LaserFrontEnd:
                 if rho is None:  # computed once, and only for scans a lookback uses
                     rho = free_space_ranges(old)
                     self._history[k] = (stamps[k], old, old_pose, rho)
-                points = np.concatenate([leg.points for leg in legs])
-                owner = np.repeat(np.arange(len(legs)), [len(leg.points) for leg in legs])
+                if points is None:  # the detections' points, once for every lookback
+                    points = np.concatenate([leg.points for leg in legs])
+                    owner = np.repeat(np.arange(len(legs)), [len(leg.points) for leg in legs])
+                    counts = np.bincount(owner, minlength=len(legs))
                 inside = inside_free_space(old, points, SEEN_THROUGH_MARGIN_M, 2, rho, pose=old_pose.between(pose))
-                counts = np.bincount(owner, minlength=len(legs))
                 with np.errstate(invalid="ignore"):
                     f = np.bincount(owner, weights=inside, minlength=len(legs)) / counts
                 out = np.where(np.isfinite(out), np.fmax(out, f), f)
@@ -319,8 +346,9 @@ class LaserFrontEnd:
             r = scan.ranges[beams].astype(np.float64)
             pts = pose.transform_points(np.column_stack([r * np.cos(a), r * np.sin(a)]))
             centres = np.array([c for _, c in self._people])
-            d2 = ((pts[:, None, :] - centres[None, :, :]) ** 2).sum(axis=-1).min(axis=1)
-            static[beams[d2 < self.person_exclusion_m**2]] = False
+            near = np.empty(len(pts), dtype=bool)
+            _kernels().near_any(pts, centres, self.person_exclusion_m**2, near)
+            static[beams[near]] = False
         return static
 
     def _commit_first(
