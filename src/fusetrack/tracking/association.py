@@ -14,6 +14,7 @@ the kinematics (Eq. 12). Minimising its sum over the assignment is the maximum-l
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,11 @@ CHI2_GATE_99_2DOF = 9.2103
 #: σ_B of the colour cost [-]: the spread of the Bhattacharyya distance of a correct match
 #: (the same value plays σ_B in the paper's Eq. 17).
 DEFAULT_COLOUR_SIGMA = 0.2
+
+#: Up to this many track-detection pairs, :func:`associate` computes the costs on Python floats (the same
+#: operations in the same order as its array code, so the same numbers): a tracker's step has one to a few
+#: tracks and detections, where numpy's per-call overhead is most of the work.
+_SMALL = 16
 
 #: Cost used in place of "forbidden" so that the assignment solver stays feasible [-]; any pair with
 #: this cost is dropped afterwards.
@@ -119,6 +125,9 @@ def associate(
     if not (np.all(np.isfinite(zp)) and np.all(np.isfinite(zd)) and np.all(np.isfinite(s))):
         raise input_error("associate", "non-finite predicted measurement, detection or covariance")
 
+    if n_t * n_d <= _SMALL:
+        return _associate_small(zp, s, zd, colour_distance, gate, colour_sigma, colour_gate, log_det)
+
     nu = zd[None, :, :] - zp[:, None, :]  # (T, D, 2) innovations [m, rad]
     nu[..., 1] = wrap_angle(nu[..., 1])
     det = s[..., 0, 0] * s[..., 1, 1] - s[..., 0, 1] * s[..., 1, 0]
@@ -156,6 +165,69 @@ def associate(
         unassigned_detections=[j for j in range(n_d) if j not in used_d],
         mahalanobis2=d2,
         cost=np.where(allowed, cost, np.inf),
+    )
+
+
+def _wrap(a: float) -> float:
+    """``wrap_angle`` of one float (the same numbers: Python's float modulo is numpy's)."""
+    return math.pi - ((math.pi - a) % _TWO_PI)
+
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _associate_small(
+    zp: NDArray[np.float64], s: NDArray[np.float64], zd: NDArray[np.float64], colour_distance: ArrayLike | None,
+    gate: float, colour_sigma: float, colour_gate: float | None, log_det: bool,
+) -> Association:
+    """:func:`associate` for a few pairs, on Python floats (see ``_SMALL``)."""
+    n_t, n_d = len(zp), len(zd)
+    zpl, zdl, sl = zp.tolist(), zd.tolist(), s.tolist()
+    if not all(math.isfinite(v) for row in zpl + zdl for v in row) or not all(
+        math.isfinite(v) for per_t in sl for per_d in per_t for row in per_d for v in row
+    ):
+        raise input_error("associate", "non-finite predicted measurement, detection or covariance")
+    cd = None
+    if colour_distance is not None:
+        cda = np.asarray(colour_distance, dtype=np.float64)
+        if cda.shape != (n_t, n_d):
+            raise input_error("colour_distance", f"shape {cda.shape}, expected ({n_t}, {n_d})")
+        cd = cda.tolist()
+    d2 = [[0.0] * n_d for _ in range(n_t)]
+    cost = [[0.0] * n_d for _ in range(n_t)]
+    allowed = [[False] * n_d for _ in range(n_t)]
+    for i in range(n_t):
+        for j in range(n_d):
+            (s00, s01), (s10, s11) = sl[i][j]
+            nu0 = zdl[j][0] - zpl[i][0]
+            nu1 = _wrap(zdl[j][1] - zpl[i][1])
+            det = s00 * s11 - s01 * s10
+            if det <= 0.0 or s00 <= 0.0:
+                raise input_error("innovation_cov", "not positive definite")
+            m2 = (s11 * (nu0 * nu0) - (s01 + s10) * nu0 * nu1 + s00 * (nu1 * nu1)) / det
+            c = m2 + math.log(det) if log_det else m2
+            ok = m2 <= gate
+            if cd is not None and math.isfinite(cd[i][j]):
+                q = cd[i][j] / colour_sigma
+                c = c + q * q
+                if colour_gate is not None and cd[i][j] > colour_gate:
+                    ok = False
+            d2[i][j], cost[i][j], allowed[i][j] = m2, c, ok
+    allowed_costs = [cost[i][j] for i in range(n_t) for j in range(n_d) if allowed[i][j]]
+    shift = max(-min(allowed_costs), 0.0) if allowed_costs else 0.0
+    solver_cost = np.array([[cost[i][j] + shift if allowed[i][j] else _FORBIDDEN for j in range(n_d)]
+                            for i in range(n_t)])
+    rows, cols = linear_sum_assignment(solver_cost)
+    pairs = sorted((int(r), int(c)) for r, c in zip(rows, cols, strict=True) if allowed[r][c])
+    used_t = {p[0] for p in pairs}
+    used_d = {p[1] for p in pairs}
+    return Association(
+        pairs=pairs,
+        unassigned_tracks=[i for i in range(n_t) if i not in used_t],
+        unassigned_detections=[j for j in range(n_d) if j not in used_d],
+        mahalanobis2=np.array(d2, dtype=np.float64).reshape(n_t, n_d),
+        cost=np.array([[cost[i][j] if allowed[i][j] else np.inf for j in range(n_d)] for i in range(n_t)],
+                      dtype=np.float64).reshape(n_t, n_d),
     )
 
 

@@ -58,13 +58,31 @@ class TrackerWarning(UserWarning):
     """A detection the tracker skipped or repaired (see :meth:`Tracker.step`)."""
 
 
+try:  # numpy's LAPACK determinant behind np.linalg.det, without the wrapper (the same number)
+    from numpy.linalg import _umath_linalg as _lapack
+except ImportError:  # pragma: no cover
+    _lapack = None
+
+
+def _det(c: NDArray[np.float64]) -> float:
+    if _lapack is not None:
+        with np.errstate(all="ignore"):
+            return float(_lapack.det(c, signature="d->d"))
+    return float(np.linalg.det(c))  # pragma: no cover
+
+
 def _positive_definite(c: NDArray[np.float64]) -> bool:
     """Whether a finite (2, 2) ``c`` is symmetric (as ``np.allclose(c, c.T)``: |x − y| ≤ 1e-8 + 1e-5 |y| both ways,
     written out on the two off-diagonal floats: allclose costs more than the rest of a detection's check) and
     positive definite."""
-    _, b, c10, _ = c.ravel().tolist()
+    c00, b, c10, _ = c.ravel().tolist()
     symmetric = abs(b - c10) <= 1e-8 + 1e-5 * abs(c10) and abs(c10 - b) <= 1e-8 + 1e-5 * abs(b)
-    return bool(symmetric and c[0, 0] > 0.0 and np.linalg.det(c) > 0.0)
+    return bool(symmetric and c00 > 0.0 and _det(c) > 0.0)
+
+
+def _all_finite(a: NDArray[np.float64]) -> bool:
+    """``np.all(np.isfinite(a))`` for a small array, on its floats."""
+    return all(math.isfinite(v) for v in a.ravel().tolist())
 
 
 @dataclass(frozen=True)
@@ -269,7 +287,7 @@ class Tracker:
             if d.sensor not in (LASER, CAMERA):
                 raise input_error("detection", f"unknown sensor {d.sensor!r} (expected {LASER!r} or {CAMERA!r})")
             z = np.asarray(d.measurement.z, dtype=np.float64)
-            if z.shape != (2,) or not np.all(np.isfinite(z)) or z[0] <= 0.0:
+            if z.shape != (2,) or not _all_finite(z) or z[0] <= 0.0:
                 warnings.warn(
                     f"tracker: skipped a {d.sensor} detection at {stamp_ns} ns with z = {z.tolist()!r}",
                     TrackerWarning,
@@ -277,7 +295,7 @@ class Tracker:
                 )
                 continue
             cov = np.asarray(d.measurement.covariance, dtype=np.float64)
-            if cov.shape != (2, 2) or not np.all(np.isfinite(cov)) or not _positive_definite(cov):
+            if cov.shape != (2, 2) or not _all_finite(cov) or not _positive_definite(cov):
                 warnings.warn(
                     f"tracker: a {d.sensor} detection at {stamp_ns} ns has covariance {cov.tolist()!r}; "
                     "using the sensor's configured one",
