@@ -510,13 +510,24 @@ def detect_people(
     if len(legs) == 0:
         return []
 
+    starts, ends, p_list = cl.starts.tolist(), cl.ends.tolist(), prob.tolist()
+
     def person(ids: Sequence[int], kind: str) -> LegDetection:
-        idx = np.concatenate([np.arange(cl.starts[i], cl.ends[i]) for i in ids])
-        det = _detection(cl.points[idx], cl.beams[idx], kind, cfg.legs)  # type: ignore[arg-type]
+        if len(ids) == 1:
+            sl = slice(starts[ids[0]], ends[ids[0]])
+            points, beams = cl.points[sl].copy(), cl.beams[sl].copy()
+        else:
+            idx = np.concatenate([np.arange(starts[i], ends[i]) for i in ids])
+            points, beams = cl.points[idx], cl.beams[idx]
+        det = _detection(points, beams, kind, cfg.legs)  # type: ignore[arg-type]
+        cov = det.covariance
         if cfg.sigma_person_m is not None:  # where the person is, not where the legs' points are
             r = float(det.z[0])
-            det = replace(det, covariance=np.diag([cfg.sigma_person_m**2, math.atan2(cfg.sigma_person_m, r) ** 2]))
-        return replace(det, score=float(np.mean(prob[list(ids)])))
+            cov = np.diag([cfg.sigma_person_m**2, math.atan2(cfg.sigma_person_m, r) ** 2])
+        total = 0.0  # the mean leg probability, summed in order as numpy's mean of a few values
+        for i in ids:
+            total += p_list[i]
+        return replace(det, covariance=cov, score=total / len(ids))
 
     out: list[LegDetection] = []
     used = np.zeros(len(cl), bool)
