@@ -79,6 +79,7 @@ class _Keyframe:
     scan: LaserScan
     mask: NDArray[np.bool_] | None
     pose: Pose2D  # laser in W
+    usable: int | None = None  # usable beams of its (decimated) scan, once known (masks do not change it)
 
 
 def _reason_key(reason: str) -> str:
@@ -246,11 +247,13 @@ class LaserLocaliser:
         kf = self._keyframe
         ref, ref_mask = self._decimated(kf.scan, kf.mask)
         cur, cur_mask = self._decimated(scan, static_mask)
+        if kf.usable is None:
+            kf.usable = self._usable_count(ref)
         match = match_scans(
             ref,
             cur,
             kf.pose.between(guess),
-            self._scaled_match_config(min(self._usable_count(ref), self._usable_count(cur))),
+            self._scaled_match_config(min(kf.usable, usable if cur is scan else self._usable_count(cur))),
             reference_mask=ref_mask,
             current_mask=cur_mask,
         )
