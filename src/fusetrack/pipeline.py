@@ -395,7 +395,8 @@ def run_pipeline(
     (its ``front_end`` has the trajectory and the map); with a camera, ``camera``: ``frames``, ``used_frames``,
     ``skipped_frames`` (corrupt, wrong size, or before the last step) with ``skip_reason``, ``dropped_frames``,
     and when they occur ``frames_before_camera_info``, ``frames_before_shoe_model`` (``--target-shoes auto``
-    before the target's shoes are learned) and ``frames_after_last_scan``,
+    before the target's shoes are learned; frames before the laser has a confirmed target are not decoded, so
+    a corrupt one among them is counted here) and ``frames_after_last_scan``,
     ``reference`` and ``status``, and ``seconds``: ``{"vision": s}``, the time [s] of the camera frames given
     to the tracker from their decoding to their colour evidence (for a consumer's timing). ``stages``: a
     :class:`fusetrack.config.FusetrackConfig` whose scan-matching, motion and leg sections the laser front end
@@ -521,6 +522,11 @@ def _camera_step(
 
     if cam.disabled or not _camera_ready(cam, frame, front_end):
         return None
+    if cam.vision is None and cam.reference is None:  # --target-shoes auto, no target yet: not even decoded
+        target = tracker.target()
+        if target is None or target.state != CONFIRMED:
+            _count(cam, "frames_before_shoe_model")
+            return None
     t0 = time.perf_counter()
     try:
         pixels = frame.image.decode().pixels if isinstance(frame.image, CompressedImage) else frame.image.pixels
