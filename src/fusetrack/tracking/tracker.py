@@ -80,6 +80,11 @@ def _positive_definite(c: NDArray[np.float64]) -> bool:
     return bool(symmetric and c00 > 0.0 and _det(c) > 0.0)
 
 
+def _wrap(a: float) -> float:
+    """``wrap_angle`` of one float (the same number: Python's float modulo is numpy's)."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
 def _all_finite(a: NDArray[np.float64]) -> bool:
     """``np.all(np.isfinite(a))`` for a small array, on its floats."""
     return all(math.isfinite(v) for v in a.ravel().tolist())
@@ -265,6 +270,7 @@ class Tracker:
         self._last_target_xy: NDArray[np.float64] | None = None
         self._last_stamp: int | None = None
         self._input_index: list[int] = []  # this step's kept detections → their index in the caller's list
+        self._distances: dict[tuple[int, int], tuple] = {}
         # probe the name now so a typo fails at construction, not at the first detection
         make_filter(filter_name, n_particles, self.filter_config, np.random.default_rng(0))
 
@@ -325,6 +331,7 @@ class Tracker:
         if self._last_stamp is not None and stamp_ns < self._last_stamp:
             raise input_error("tracker", f"stamp {stamp_ns} ns is before the previous step's {self._last_stamp} ns")
         self._last_stamp = stamp_ns
+        self._distances = {}  # this step's D_B, (id(model), id(histogram)) → (model, histogram, D_B)
         cfg = self.config
         pose_arr = laser_pose.as_array()
         dets, self._input_index = self._checked(detections, stamp_ns)
@@ -405,11 +412,18 @@ class Tracker:
         return any(used is None or sensor in used for sensor in reporting)
 
     def _predicted(self, t: _Managed, pose: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        from fusetrack.filters.models import range_bearing, range_bearing_jacobian
+        """The track's predicted measurement [r, φ] and J P Jᵀ: ``filters.models.range_bearing`` and its Jacobian
+        for one state, written out on floats (the same operations: libm's hypot through numpy, atan2, the wrap)."""
+        from fusetrack.filters.models import MIN_RANGE
 
         est = self._estimate(t)
-        zp = range_bearing(est.mean, pose)[0]
-        J = range_bearing_jacobian(est.mean, pose)[0][:, :2]
+        mx, my = np.asarray(est.mean, dtype=np.float64)[:2].tolist()
+        xl, yl, tl = pose.tolist()
+        dx, dy = mx - xl, my - yl
+        zp = np.array([float(np.hypot(dx, dy)), _wrap(math.atan2(dy, dx) - tl)])
+        r2 = max(dx * dx + dy * dy, MIN_RANGE**2)
+        r = math.sqrt(r2)
+        J = np.array([[dx / r, dy / r], [-dy / r2, dx / r2]])
         P = np.asarray(est.covariance, dtype=np.float64)[:2, :2]
         return zp, J @ P @ J.T
 
@@ -423,7 +437,7 @@ class Tracker:
         for i in cam_idx:
             d = dets[i]
             if self.target_reference is not None and d.histogram is not None:
-                level = bhattacharyya_distance(self.target_reference, d.histogram)
+                level = self._distance(self.target_reference, d.histogram)
             elif d.colour_distance is not None:
                 level = float(d.colour_distance)
             else:
@@ -434,6 +448,16 @@ class Tracker:
             return None
         return make_colour_evidence(np.array(centres), np.array(levels), self.config.colour_background,
                                     self.config.colour_radius_m)
+
+    def _distance(self, model: NDArray[np.float64], histogram: NDArray[np.float64]) -> float:
+        """``bhattacharyya_distance(model, histogram)``, computed once per step for each pair of arrays (the
+        target's reference against a detection's histogram is asked for by the colour evidence, the association
+        and the colour learning). A track's model is replaced, never changed in place, when it learns."""
+        key = (id(model), id(histogram))
+        hit = self._distances.get(key)
+        if hit is None or hit[0] is not model or hit[1] is not histogram:
+            hit = self._distances[key] = (model, histogram, bhattacharyya_distance(model, histogram))
+        return hit[2]
 
     def _colour_cost(self, t: _Managed, d: Detection, at_detection: float | None = None) -> float:
         """D_B between a track's colour model and a detection; ``nan`` when there is nothing to compare.
@@ -446,12 +470,12 @@ class Tracker:
             return at_detection
         if is_target and self.target_reference is not None:
             if d.histogram is not None:
-                return bhattacharyya_distance(self.target_reference, d.histogram)
+                return self._distance(self.target_reference, d.histogram)
             if d.colour_distance is not None:
                 return float(d.colour_distance)
             return float("nan")
         if t.colour_model is not None and d.histogram is not None and t.n_colour >= self.config.colour_min_samples:
-            return bhattacharyya_distance(t.colour_model, d.histogram)
+            return self._distance(t.colour_model, d.histogram)
         return float("nan")
 
     def _assign(
@@ -560,7 +584,7 @@ class Tracker:
         a = self.config.colour_memory
         dist = None
         if self.target_reference is not None and d.histogram is not None:
-            dist = bhattacharyya_distance(self.target_reference, d.histogram)
+            dist = self._distance(self.target_reference, d.histogram)
         elif d.colour_distance is not None:
             dist = float(d.colour_distance)
         if dist is not None:
