@@ -122,11 +122,10 @@ def associate(
     if n_t == 0 or n_d == 0:
         empty = np.zeros((n_t, n_d))
         return Association([], list(range(n_t)), list(range(n_d)), empty, np.full((n_t, n_d), np.inf))
-    if not (np.all(np.isfinite(zp)) and np.all(np.isfinite(zd)) and np.all(np.isfinite(s))):
-        raise input_error("associate", "non-finite predicted measurement, detection or covariance")
-
     if n_t * n_d <= _SMALL:
         return _associate_small(zp, s, zd, colour_distance, gate, colour_sigma, colour_gate, log_det)
+    if not (np.all(np.isfinite(zp)) and np.all(np.isfinite(zd)) and np.all(np.isfinite(s))):
+        raise input_error("associate", "non-finite predicted measurement, detection or covariance")
 
     nu = zd[None, :, :] - zp[:, None, :]  # (T, D, 2) innovations [m, rad]
     nu[..., 1] = wrap_angle(nu[..., 1])
