@@ -286,3 +286,24 @@ def test_carmen_csail_relative_motion_against_gmapping(matcher, shared_data):
     assert np.median(et) < 0.2 * np.median(ot)
     assert np.median(er) < 0.1 * np.median(orr)
     assert np.mean(et < 0.1) > 0.85  # measured: PMICP 95 %, point-to-line ICP 87 %
+
+
+def test_a_kept_reference_gives_the_match_of_a_fresh_one(sim_scans):
+    """PMICP keeps the last references it prepared (a keyframe is matched by many scans): matching against a
+    kept one gives the same result as against a freshly prepared one, and a reference whose ranges or mask
+    changed in place (same objects, new values) is prepared anew, not taken from the cache."""
+    from fusetrack.laser import pmicp as pm
+
+    scans, _ = sim_scans
+    ref, cur = scans[40], scans[43]
+    pm._REFERENCES.clear()
+    fresh = pmicp(ref, cur)
+    again = pmicp(ref, cur)  # from the cache
+    assert np.array_equal(fresh.pose.as_array(), again.pose.as_array())
+    assert np.array_equal(fresh.covariance, again.covariance) and fresh.n_matches == again.n_matches
+    mask = np.ones(ref.n_beams, dtype=bool)
+    with_mask = pmicp(ref, cur, reference_mask=mask)
+    mask[: ref.n_beams // 2] = False  # the same array, changed: half the reference gone
+    half = pmicp(ref, cur, reference_mask=mask)
+    pm._REFERENCES.clear()
+    assert half.n_matches == pmicp(ref, cur, reference_mask=mask).n_matches < with_mask.n_matches

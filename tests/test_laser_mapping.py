@@ -266,3 +266,36 @@ def test_a_match_beyond_the_platform_limits_is_rejected(run):
     assert loc.health()["rejected"] == 1
     jump = float(np.hypot(step.pose.x - loc.trajectory()[-2, 0], step.pose.y - loc.trajectory()[-2, 1]))
     assert jump < 0.15
+
+
+def test_the_map_is_the_mean_of_its_points_per_cell_with_cells_in_the_order_first_seen():
+    """The voxel map against a plain recount: every point of every inserted scan into its 5 cm cell; each cell's
+    mean and count, and the cells of one scan listed after those of the scans before it."""
+    from fusetrack.laser.mapping import LaserLocaliser
+
+    rng = np.random.default_rng(11)
+    loc = LaserLocaliser()
+    cells: dict[tuple[int, int], list] = {}
+    first_seen: dict[tuple[int, int], int] = {}
+    angles = -np.pi / 2 + np.radians(0.5) * np.arange(361)
+    for k in range(40):
+        r = rng.uniform(0.5, 6.0, 361).astype(np.float32)
+        r[rng.random(361) < 0.1] = np.nan
+        scan = LaserScan(k, "laser", -np.pi / 2, np.radians(0.5), 0.05, 8.0, r)
+        pose = Pose2D(*rng.normal(0.0, [1.0, 1.0, 0.5]))
+        mask = rng.random(361) < 0.8
+        loc._insert(scan, mask, pose)
+        use = np.isfinite(r) & mask & (r <= loc.config.map_max_range_m) & (r >= loc.config.map_min_range_m)
+        a, rr = angles[use], r[use].astype(np.float64)
+        pts = pose.transform_points(np.column_stack([rr * np.cos(a), rr * np.sin(a)]))
+        for c, pt in zip(np.floor(pts / loc.config.voxel_m).astype(np.int64).tolist(), pts, strict=True):
+            cells.setdefault(tuple(c), []).append(pt)
+            first_seen.setdefault(tuple(c), k)
+    got = loc.map_points()
+    assert len(cells) > 5000 and len(got) == len(cells)
+    order = np.floor(got / loc.config.voxel_m).astype(np.int64)  # a mean lies inside its own cell
+    keys = [tuple(c) for c in order.tolist()]
+    assert set(keys) == set(cells)
+    np.testing.assert_allclose(got, [np.mean(cells[c], axis=0) for c in keys], rtol=0, atol=1e-12)
+    assert loc.map_counts().tolist() == [len(cells[c]) for c in keys]
+    assert np.all(np.diff([first_seen[c] for c in keys]) >= 0)

@@ -204,3 +204,24 @@ def test_sim_moving_mask_flags_swinging_legs_and_not_the_world(sim_run):
     assert fpr < 0.01
     assert rec["fast"][1] > 500 and recall_fast > 0.90
     assert still_flagged < 0.01  # a standing leg is not moving (SPEC §1.3 step 3 pairs it with the moving one)
+
+
+def test_compiled_free_space_test_equals_the_numpy_reference(sim_run):
+    """The compiled pass (with the points' move into the scan's frame inside it) gives the numpy reference's
+    answer for every point: simulated scans, each scan's points seen from a pose a few cm and degrees away,
+    1 to 3 neighbour beams (the seen-through test uses 2), and beams with no return."""
+    scans = sim_run[0]
+    rng = np.random.default_rng(7)
+    n_points = n_inside = 0
+    for k in range(0, len(scans) - 2, 7):
+        old, new = scans[k], scans[k + 2]
+        pts = new.points()
+        for neighbours in (1, 2, 3):
+            pose = Pose2D(*rng.normal(0.0, [0.05, 0.05, 0.03]))
+            ref = inside_free_space(old, pose.transform_points(pts), 0.04, neighbours, compiled=False)
+            moved = inside_free_space(old, pts, 0.04, neighbours, pose=pose)
+            given = inside_free_space(old, pose.transform_points(pts), 0.04, neighbours)
+            assert np.array_equal(moved, ref) and np.array_equal(given, ref)
+            n_points += len(pts)
+            n_inside += int(ref.sum())
+    assert n_points > 10_000 and 0.05 * n_points < n_inside < 0.95 * n_points  # both answers were tested

@@ -66,6 +66,31 @@ def test_bhattacharyya_distance_limits():
     assert bhattacharyya_distance([1, 1], [1, 0]) == pytest.approx(np.sqrt(1 - np.sqrt(0.5)))
 
 
+
+def test_small_association_equals_the_array_code(monkeypatch: pytest.MonkeyPatch):
+    """A few pairs are associated on Python floats; the array code (forced for every size) gives the same pairs,
+    Mahalanobis distances and costs on random draws with colour, a colour gate, bearings across ±π and
+    pairs near the gate."""
+    from fusetrack.tracking import association
+
+    rng = np.random.default_rng(3)
+    cases = []
+    for _ in range(300):
+        n_t, n_d = rng.integers(1, 5), rng.integers(1, 5)
+        zp = np.column_stack([rng.uniform(0.5, 6.0, n_t), rng.uniform(-np.pi, np.pi, n_t)])
+        zd = zp[rng.integers(0, n_t, n_d)] + rng.normal(0.0, [0.1, 0.05], (n_d, 2))
+        a = rng.normal(0.0, 0.1, (n_t, n_d, 2, 2))
+        s = a @ np.swapaxes(a, -1, -2) + np.diag([0.01, 0.002])
+        cd = np.where(rng.random((n_t, n_d)) < 0.4, np.nan, rng.random((n_t, n_d)))
+        cases.append((zp, s, zd, cd if rng.random() < 0.7 else None, bool(rng.random() < 0.5)))
+    small = [associate(zp, s, zd, cd, colour_gate=0.6, log_det=ld) for zp, s, zd, cd, ld in cases]
+    monkeypatch.setattr(association, "_SMALL", 0)
+    for (zp, s, zd, cd, ld), got in zip(cases, small, strict=True):
+        ref = associate(zp, s, zd, cd, colour_gate=0.6, log_det=ld)
+        assert got.pairs == ref.pairs and got.unassigned_detections == ref.unassigned_detections
+        assert np.array_equal(got.mahalanobis2, ref.mahalanobis2) and np.array_equal(got.cost, ref.cost)
+    assert sum(len(r.pairs) for r in small) > 300 and any(r.unassigned_detections for r in small)
+
 # --- tracker on simulated truth ------------------------------------------------------------------------------
 
 
