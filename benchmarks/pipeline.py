@@ -8,7 +8,9 @@ Run ``python benchmarks/pipeline.py`` (``--json`` for one JSON object, ``--quick
   (``--target-shoes auto``), and laser + camera with the given model. Printed: log seconds per wall second,
   ms per scan, and the share of the wall time spent in the vision front end and the colour evidence
   (timed around ``VisionFrontEnd.push`` and ``colour_evidence``), against the floor of one ``cvtColor`` +
-  one ``calcBackProject`` per frame, timed on the same frames.
+  one ``calcBackProject`` per frame, timed on the same frames; and where a second of log goes: the wall time
+  per log second of the laser front end (``LaserFrontEnd.push``), the tracker's laser steps, the JPEG decode
+  (``CompressedImage.decode``), the vision front end, the tracker's camera steps, and the rest (reading the log).
 * **memory**: peak RSS ≤ 500 MB on a one-hour simulated log. The simulator streams a laser-only two-rooms run
   (the simulator's own memory is in the figure too) through the pipeline with every streamed output written
   (``tracks.csv``, ``tracks.mcap``); the resident set is read from ``/proc/self/status`` every simulated
@@ -56,16 +58,20 @@ def _rss_mb() -> float:
 
 
 def _vision_timer() -> tuple[dict, object]:
-    """Wrap VisionFrontEnd.frame, push and colour_evidence, and Tracker.step, to add their wall time into the
-    returned dict (the tracker's camera steps apart: their count and each one's time)."""
+    """Wrap VisionFrontEnd.frame, push and colour_evidence, Tracker.step, LaserFrontEnd.push and
+    CompressedImage.decode, to add their wall time into the returned dict (the tracker's camera steps apart:
+    their count and each one's time; its laser steps summed)."""
     from fusetrack.filters.base import CAMERA
+    from fusetrack.laser.frontend import LaserFrontEnd
+    from fusetrack.messages import CompressedImage
     from fusetrack.tracking.tracker import Tracker
     from fusetrack.vision import frontend
 
-    spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": []}
+    spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": [], "laser_steps_s": 0.0, "laser_s": 0.0,
+                   "decode_s": 0.0}
     cls = frontend.VisionFrontEnd
     original = {name: getattr(cls, name) for name in ("frame", "push", "colour_evidence")}
-    step = Tracker.step
+    step, push, decode = Tracker.step, LaserFrontEnd.push, CompressedImage.decode
 
     def timed(name: str):  # noqa: ANN202
         def wrapper(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
@@ -84,15 +90,31 @@ def _vision_timer() -> tuple[dict, object]:
         finally:
             if reporting is not None and list(reporting) == [CAMERA]:
                 spent["camera_steps_s"].append(time.perf_counter() - t)
+            else:
+                spent["laser_steps_s"] += time.perf_counter() - t
+
+    def laser_push(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+        t = time.perf_counter()
+        try:
+            return push(self, *a, **k)
+        finally:
+            spent["laser_s"] += time.perf_counter() - t
+
+    def timed_decode(self):  # noqa: ANN001, ANN202
+        t = time.perf_counter()
+        try:
+            return decode(self)
+        finally:
+            spent["decode_s"] += time.perf_counter() - t
 
     for name in original:
         setattr(cls, name, timed(name))
-    Tracker.step = tracker_step
+    Tracker.step, LaserFrontEnd.push, CompressedImage.decode = tracker_step, laser_push, timed_decode
 
     def restore() -> None:
         for name, fn in original.items():
             setattr(cls, name, fn)
-        Tracker.step = step
+        Tracker.step, LaserFrontEnd.push, CompressedImage.decode = step, push, decode
 
     return spent, restore
 
@@ -188,12 +210,19 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
     wall = time.perf_counter() - t0
     log_s = (last - first) * 1e-9
     steps = spent["camera_steps_s"]
+    per_log_s = 1e3 / max(log_s, 1e-9)
+    # where a second of log goes [ms]: each part's wall time per log second; "rest" is reading the log
+    # (deserialising the messages), the pipeline's own work and the benchmark's timers
+    parts = {"laser_front_end": spent["laser_s"], "tracker_laser_steps": spent["laser_steps_s"],
+             "jpeg_decode": spent["decode_s"], "vision": spent["vision_s"], "tracker_camera_steps": sum(steps)}
+    parts["rest"] = wall - sum(parts.values())
     return {"scans": n, "frames": spent["frames"], "log_s": round(log_s, 2), "wall_s": round(wall, 3),
             "x_real_time": round(log_s / wall, 1), "ms_per_scan": round(wall / max(n, 1) * 1e3, 2),
             "vision_ms_per_frame": round(spent["vision_s"] / max(spent["frames"], 1) * 1e3, 2),
             "vision_share": round(spent["vision_s"] / wall, 3),
             "camera_step_ms": round(float(np.median(steps)) * 1e3, 3) if steps else None,
-            "camera_steps_ms_per_log_s": round(sum(steps) * 1e3 / max(log_s, 1e-9), 1)}
+            "camera_steps_ms_per_log_s": round(sum(steps) * per_log_s, 1),
+            "ms_per_log_s": {k: round(v * per_log_s, 1) for k, v in parts.items()}}
 
 
 def speed(tmp: Path, duration_s: float) -> dict:
@@ -277,6 +306,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{mode:<8} {r['scans']:>6} {r['frames']:>7} {r['log_s']:>8.1f} {r['wall_s']:>9.2f} "
               f"{r['x_real_time']:>12.1f} {r['ms_per_scan']:>8.2f} {r['vision_ms_per_frame']:>16.2f} "
               f"{r['vision_share']:>13.1%}")
+    print(f"where a second of log goes [ms of wall time; {TARGET_X:g}x real time is {1e3 / TARGET_X:.0f} ms in all]:")
+    keys = list(fused["laser"]["ms_per_log_s"])
+    print(f"{'mode':<8} " + " ".join(f"{k:>21}" for k in keys) + f" {'total':>8}")
+    for mode in ("laser", "auto", "given"):
+        part = fused[mode]["ms_per_log_s"]
+        print(f"{mode:<8} " + " ".join(f"{part[k]:>21.1f}" for k in keys) + f" {sum(part.values()):>8.1f}")
     print(f"floor (one cvtColor + one calcBackProject): {fused['floor_ms_per_frame']:.2f} ms per frame; vision / "
           f"floor: {fused['vision_over_floor']:.2f}x (issue 10's target: 3x); JPEG decode apart: "
           f"{fused['decode_ms_per_frame']:.2f} ms per frame")
