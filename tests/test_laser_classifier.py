@@ -264,3 +264,28 @@ def test_train_detector_missing_data_names_the_path(tmp_path: Path) -> None:
     args = parser.parse_args(["train-detector", "--data", str(tmp_path / "partial"), "--out", str(tmp_path / "m.npz")])
     with pytest.raises(InputError, match="positive_1_extracted.bag"):
         args.func(args)
+
+
+def test_compiled_clusters_equal_the_numpy_reference():
+    """The compiled cluster pass gives the numpy path's points, beams, cluster bounds and centres, bit for bit:
+    rooms of walls with leg-sized blobs, gaps of no return (NaN, ±Inf, 0 m), returns nearer than the robot's
+    body and beyond the search range."""
+    rng = np.random.default_rng(5)
+    n_clusters = 0
+    for _ in range(60):
+        r = np.full(1081, 4.0) + np.cumsum(rng.normal(0.0, 0.02, 1081))
+        for c in rng.integers(0, 1081, 6):
+            r[c : c + rng.integers(3, 12)] = rng.uniform(0.3, 6.0)
+        bad = rng.random(1081)
+        r[bad < 0.05] = np.nan
+        r[(bad > 0.05) & (bad < 0.08)] = np.inf
+        r[(bad > 0.08) & (bad < 0.10)] = 0.0
+        r[(bad > 0.10) & (bad < 0.11)] = 0.05
+        r[(bad > 0.11) & (bad < 0.12)] = 14.0
+        scan = _scan(r.astype(np.float32))
+        a, b = find_clusters(scan), find_clusters(scan, compiled=False)
+        for x, y in ((a.points, b.points), (a.beams, b.beams), (a.starts, b.starts), (a.ends, b.ends),
+                     (a.centres, b.centres)):
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+        n_clusters += len(b)
+    assert n_clusters > 300

@@ -146,12 +146,24 @@ def _check_scan(scan: LaserScan) -> None:
         raise InputError(f"scan at {scan.stamp_ns} ns ({scan.frame_id}): angle_increment {scan.angle_increment}")
 
 
-def find_clusters(scan: LaserScan, config: DetectorConfig | None = None) -> Clusters:
-    """The clusters (step 1) of ``scan``; empty for a scan with no valid beam (REP 117 NaN/±Inf)."""
+def find_clusters(scan: LaserScan, config: DetectorConfig | None = None, *, compiled: bool = True) -> Clusters:
+    """The clusters (step 1) of ``scan``; empty for a scan with no valid beam (REP 117 NaN/±Inf).
+
+    ``compiled=False``: numpy only (the reference of the compiled pass, which gives the same numbers)."""
     _check_scan(scan)
     cfg = config or DetectorConfig()
     r = scan.ranges.astype(np.float64)
     keep = scan.valid_mask() & (r >= cfg.min_range_m) & (r <= cfg.max_range_m)
+    if compiled:
+        n = int(keep.sum())
+        pts = np.empty((n, 2))
+        beams = np.empty(n, np.int64)
+        starts = np.empty(n, np.int64)
+        ends = np.empty(n, np.int64)
+        centres = np.empty((n, 2))
+        k = _kernels().clusters(r, keep, float(scan.angle_min), float(scan.angle_increment), float(cfg.cluster_gap_m),
+                                int(cfg.min_points), pts, beams, starts, ends, centres)
+        return Clusters(pts, beams, starts[:k].copy(), ends[:k].copy(), centres[:k].copy())
     beams = np.flatnonzero(keep).astype(np.int64)
     a = scan.angles()[beams]
     pts = np.column_stack([r[beams] * np.cos(a), r[beams] * np.sin(a)])
@@ -168,6 +180,47 @@ def find_clusters(scan: LaserScan, config: DetectorConfig | None = None) -> Clus
     cum = np.vstack([np.zeros((1, 2)), np.cumsum(pts, axis=0)])
     centres = (cum[ends] - cum[starts]) / (ends - starts)[:, None]
     return Clusters(pts, beams, starts, ends, centres)
+
+
+def _clusters_nb(r, keep, angle_min, inc, gap, min_points, pts, beams, starts, ends, centres):  # noqa: ANN001, ANN202
+    """Compiled :func:`find_clusters` (the numpy path's arithmetic in its order): the kept beams' points, the
+    clusters of at least ``min_points`` (split where consecutive points are ``gap`` or more apart) and their
+    centres from the running sums; returns the number of clusters."""
+    m = 0
+    for b in range(r.shape[0]):
+        if keep[b]:
+            a = angle_min + inc * float(b)
+            pts[m, 0] = r[b] * math.cos(a)
+            pts[m, 1] = r[b] * math.sin(a)
+            beams[m] = b
+            m += 1
+    if m == 0:
+        return 0
+    cx = np.empty(m + 1)
+    cy = np.empty(m + 1)
+    cx[0] = 0.0
+    cy[0] = 0.0
+    for i in range(m):  # cumsum, then the zero row in front (numpy's vstack of zeros and np.cumsum)
+        cx[i + 1] = pts[i, 0] if i == 0 else cx[i] + pts[i, 0]
+        cy[i + 1] = pts[i, 1] if i == 0 else cy[i] + pts[i, 1]
+    k = 0
+    s = 0
+    for i in range(1, m + 1):
+        if i == m or math.hypot(pts[i, 0] - pts[i - 1, 0], pts[i, 1] - pts[i - 1, 1]) >= gap:
+            if i - s >= min_points:
+                starts[k] = s
+                ends[k] = i
+                centres[k, 0] = (cx[i] - cx[s]) / (i - s)
+                centres[k, 1] = (cy[i] - cy[s]) / (i - s)
+                k += 1
+            s = i
+    return k
+
+
+@functools.cache
+def _kernels():  # noqa: ANN202 - the compiled clustering
+    """The compiled cluster pass, on first use."""
+    return jit_kernels("the leg clusters", clusters=_clusters_nb)
 
 
 # --------------------------------------------------------------------------------------------- features
