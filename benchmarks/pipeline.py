@@ -194,7 +194,7 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
                              reference=reference if mode == "given" else None)
     n = 0
     first = last = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         with open_reader(bag) as reader, warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -207,7 +207,7 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
                     n += 1
     finally:
         restore()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     log_s = (last - first) * 1e-9
     steps = spent["camera_steps_s"]
     per_log_s = 1e3 / max(log_s, 1e-9)
@@ -218,6 +218,8 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
     parts["rest"] = wall - sum(parts.values())
     return {"scans": n, "frames": spent["frames"], "log_s": round(log_s, 2), "wall_s": round(wall, 3),
             "x_real_time": round(log_s / wall, 1), "ms_per_scan": round(wall / max(n, 1) * 1e3, 2),
+            # the process's CPU time: on a loaded machine the wall time also holds the waits for a core
+            "cpu_s": round(cpu, 3), "x_real_time_cpu": round(log_s / cpu, 1),
             "vision_ms_per_frame": round(spent["vision_s"] / max(spent["frames"], 1) * 1e3, 2),
             "vision_share": round(spent["vision_s"] / wall, 3),
             "camera_step_ms": round(float(np.median(steps)) * 1e3, 3) if steps else None,
@@ -300,12 +302,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"fusetrack track with the camera, one core (target: at least {TARGET_X:g}x real time)")
     print(f"{'mode':<8} {'scans':>6} {'frames':>7} {'log [s]':>8} {'wall [s]':>9} {'x real time':>12} {'ms/scan':>8} "
-          f"{'vision ms/frame':>16} {'vision share':>13}")
+          f"{'vision ms/frame':>16} {'vision share':>13} {'cpu [s]':>8} {'x real time (cpu)':>18}")
     for mode in ("laser", "auto", "given"):
         r = fused[mode]
         print(f"{mode:<8} {r['scans']:>6} {r['frames']:>7} {r['log_s']:>8.1f} {r['wall_s']:>9.2f} "
               f"{r['x_real_time']:>12.1f} {r['ms_per_scan']:>8.2f} {r['vision_ms_per_frame']:>16.2f} "
-              f"{r['vision_share']:>13.1%}")
+              f"{r['vision_share']:>13.1%} {r['cpu_s']:>8.2f} {r['x_real_time_cpu']:>18.1f}")
     print(f"where a second of log goes [ms of wall time; {TARGET_X:g}x real time is {1e3 / TARGET_X:.0f} ms in all]:")
     keys = list(fused["laser"]["ms_per_log_s"])
     print(f"{'mode':<8} " + " ".join(f"{k:>21}" for k in keys) + f" {'total':>8}")
