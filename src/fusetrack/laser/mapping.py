@@ -87,6 +87,21 @@ def _reason_key(reason: str) -> str:
     return re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "N", reason)
 
 
+def _points_nb(r, use, angle_min, inc, x, y, th, px, py):  # noqa: ANN001, ANN202 - numba kernel
+    """The ``use`` beams' end points put into W by the pose (x, y, th): the numbers of ``scan.angles()``,
+    ``r · cos a``, ``r · sin a`` and ``Pose2D.transform_points``, in their order."""
+    c, s = math.cos(th), math.sin(th)
+    m = 0
+    for b in range(r.shape[0]):
+        if use[b]:
+            a = angle_min + inc * float(b)
+            rr = float(r[b])
+            lx, ly = rr * math.cos(a), rr * math.sin(a)
+            px[m] = c * lx - s * ly + x
+            py[m] = s * lx + c * ly + y
+            m += 1
+
+
 def _cell_rows_nb(px, py, voxel, known, known_rows, keys, rows):  # noqa: ANN001, ANN202 - numba kernel
     """Each point's cell key (``keys``) and its row (``rows``: −1 for a cell not in ``known``, the sorted keys
     with their rows ``known_rows``); returns the number of points in new cells."""
@@ -137,7 +152,7 @@ def _accumulate_nb(px, py, rows, sums, counts, scan_sums, scan_counts):  # noqa:
 @functools.cache
 def _map_kernels() -> SimpleNamespace:
     """The compiled voxel-map kernels, on first use."""
-    return jit_kernels("the static map", cell_rows=_cell_rows_nb, accumulate=_accumulate_nb)
+    return jit_kernels("the static map", points=_points_nb, cell_rows=_cell_rows_nb, accumulate=_accumulate_nb)
 
 
 class LaserLocaliser:
@@ -474,13 +489,13 @@ class LaserLocaliser:
             use &= mask
         if not use.any():
             return
-        a = scan.angles()[use]
-        rr = r[use].astype(np.float64)
-        pts = pose.transform_points(np.column_stack([rr * np.cos(a), rr * np.sin(a)]))
-        keys = np.empty(len(pts), dtype=np.int64)
-        rows = np.empty(len(pts), dtype=np.int64)
+        n = int(use.sum())
+        px, py = np.empty(n), np.empty(n)
+        keys = np.empty(n, dtype=np.int64)
+        rows = np.empty(n, dtype=np.int64)
         k = _map_kernels()
-        px, py = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
+        k.points(np.ascontiguousarray(r), use, float(scan.angle_min), float(scan.angle_increment), pose.x, pose.y,
+                 pose.theta, px, py)
         missing = k.cell_rows(px, py, float(self.config.voxel_m), self._keys, self._key_rows, keys, rows)
         if missing:  # new cells: rows in ascending order of their keys, after the existing ones
             lost = rows < 0
