@@ -67,8 +67,8 @@ def _vision_timer() -> tuple[dict, object]:
     from fusetrack.tracking.tracker import Tracker
     from fusetrack.vision import frontend
 
-    spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": [], "laser_steps_s": 0.0, "laser_s": 0.0,
-                   "decode_s": 0.0}
+    spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": [], "camera_steps_cpu_s": [],
+                   "laser_steps_s": 0.0, "laser_s": 0.0, "decode_s": 0.0}
     cls = frontend.VisionFrontEnd
     original = {name: getattr(cls, name) for name in ("frame", "push", "colour_evidence")}
     step, push, decode = Tracker.step, LaserFrontEnd.push, CompressedImage.decode
@@ -84,12 +84,13 @@ def _vision_timer() -> tuple[dict, object]:
         return wrapper
 
     def tracker_step(self, stamp_ns, laser_pose, detections, colour=None, reporting=None):  # noqa: ANN001, ANN202
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             return step(self, stamp_ns, laser_pose, detections, colour, reporting)
         finally:
             if reporting is not None and list(reporting) == [CAMERA]:
                 spent["camera_steps_s"].append(time.perf_counter() - t)
+                spent["camera_steps_cpu_s"].append(time.process_time() - c)
             else:
                 spent["laser_steps_s"] += time.perf_counter() - t
 
@@ -144,10 +145,10 @@ def _floor_ms(bag: Path, reference: np.ndarray, n: int = 60) -> tuple[float, flo
     return (time.perf_counter() - t) / len(frames) * 1e3, decode
 
 
-def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> float:
-    """One FPF step at N = 100 [ms]: predict 1/15 s, update with one camera measurement and the colour evidence of
-    a real frame (the vision front end's, on the bag's first frame), and its estimate, as a tracker's camera step
-    asks of its target's filter."""
+def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> tuple[float, float]:
+    """One FPF step at N = 100 [ms], wall and process CPU time (medians): predict 1/15 s, update with one camera
+    measurement and the colour evidence of a real frame (the vision front end's, on the bag's first frame), and
+    its estimate, as a tracker's camera step asks of its target's filter."""
     from fusetrack.filters import make_filter
     from fusetrack.filters.base import CAMERA, RangeBearing
     from fusetrack.filters.config import FilterConfig
@@ -169,14 +170,15 @@ def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> float:
     f.initialize(np.array([2.0, 0.0, 0.5, 0.0]), np.diag([0.05, 0.05, 0.25, 1.0]), 0)
     cov = np.diag([0.02**2, 0.02**2])
     dt = int(1e9 / 15)
-    times = []
+    times, cpu = [], []
     for k in range(1, n + 1):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         f.predict(k * dt)
         f.update([RangeBearing(CAMERA, np.array([2.0 + 0.5 * k / 15, 0.0]), cov, k * dt)], Pose2D(0, 0, 0), evidence)
         f.estimate()
         times.append(time.perf_counter() - t)
-    return float(np.median(times[n // 4 :]) * 1e3)
+        cpu.append(time.process_time() - c)
+    return float(np.median(times[n // 4 :]) * 1e3), float(np.median(cpu[n // 4 :]) * 1e3)
 
 
 def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
@@ -223,6 +225,7 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
             "vision_ms_per_frame": round(spent["vision_s"] / max(spent["frames"], 1) * 1e3, 2),
             "vision_share": round(spent["vision_s"] / wall, 3),
             "camera_step_ms": round(float(np.median(steps)) * 1e3, 3) if steps else None,
+            "camera_step_cpu_ms": round(float(np.median(spent["camera_steps_cpu_s"])) * 1e3, 3) if steps else None,
             "camera_steps_ms_per_log_s": round(sum(steps) * per_log_s, 1),
             "ms_per_log_s": {k: round(v * per_log_s, 1) for k, v in parts.items()}}
 
@@ -242,8 +245,11 @@ def speed(tmp: Path, duration_s: float) -> dict:
     out["floor_ms_per_frame"] = round(floor, 3)
     out["decode_ms_per_frame"] = round(decode, 3)
     out["vision_over_floor"] = round(out["given"]["vision_ms_per_frame"] / floor, 2)
-    out["filter_step_ms"] = round(_filter_step_ms(bag, reference), 4)
+    wall, cpu = _filter_step_ms(bag, reference)
+    out["filter_step_ms"], out["filter_step_cpu_ms"] = round(wall, 4), round(cpu, 4)
     out["tracker_over_filter"] = round(out["given"]["camera_step_ms"] / out["filter_step_ms"], 2)
+    # by CPU time too: on a loaded machine a longer step waits for the core more often than a short one
+    out["tracker_over_filter_cpu"] = round(out["given"]["camera_step_cpu_ms"] / out["filter_step_cpu_ms"], 2)
     return out
 
 
@@ -320,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"tracker camera step (given model, median): {fused['given']['camera_step_ms']:.3f} ms; FPF step at N = 100: "
           f"{fused['filter_step_ms']:.3f} ms; tracker / filter: {fused['tracker_over_filter']:.2f}x (issue 8's target: "
           f"3x); camera steps {fused['given']['camera_steps_ms_per_log_s']:.0f} ms per second of log")
+    print(f"  by process CPU time: tracker camera step {fused['given']['camera_step_cpu_ms']:.3f} ms, FPF step "
+          f"{fused['filter_step_cpu_ms']:.3f} ms, tracker / filter {fused['tracker_over_filter_cpu']:.2f}x")
     if mem is None:
         return 0
     print(f"\nmemory over a {mem['log_min']:.0f}-minute simulated log (target: peak RSS at most {TARGET_RSS_MB:g} MB): "
