@@ -380,7 +380,7 @@ def _reference(obj: ScanLike, mask: NDArray[np.bool_] | None, cfg: ScanMatchConf
         cfg.min_range_m, cfg.max_range_m, cfg.segment_max_gap_m, cfg.polar_resolution_deg, cfg.normal_half_window,
         cfg.min_incidence_cos,
     )
-    for entry in _REFERENCES:
+    for entry in tuple(_REFERENCES):  # a snapshot: another thread may append
         if (entry.key == key and np.array_equal(entry.ranges, obj.ranges, equal_nan=True)
                 and (m is None or np.array_equal(entry.mask, m))):
             return entry.reference
