@@ -8,7 +8,9 @@ Run ``python benchmarks/pipeline.py`` (``--json`` for one JSON object, ``--quick
   (``--target-shoes auto``), and laser + camera with the given model. Printed: log seconds per wall second,
   ms per scan, and the share of the wall time spent in the vision front end and the colour evidence
   (timed around ``VisionFrontEnd.push`` and ``colour_evidence``), against the floor of one ``cvtColor`` +
-  one ``calcBackProject`` per frame, timed on the same frames.
+  one ``calcBackProject`` per frame, timed on the same frames; and where a second of log goes: the wall time
+  per log second of the laser front end (``LaserFrontEnd.push``), the tracker's laser steps, the JPEG decode
+  (``CompressedImage.decode``), the vision front end, the tracker's camera steps, and the rest (reading the log).
 * **memory**: peak RSS ≤ 500 MB on a one-hour simulated log. The simulator streams a laser-only two-rooms run
   (the simulator's own memory is in the figure too) through the pipeline with every streamed output written
   (``tracks.csv``, ``tracks.mcap``); the resident set is read from ``/proc/self/status`` every simulated
@@ -56,16 +58,20 @@ def _rss_mb() -> float:
 
 
 def _vision_timer() -> tuple[dict, object]:
-    """Wrap VisionFrontEnd.frame, push and colour_evidence, and Tracker.step, to add their wall time into the
-    returned dict (the tracker's camera steps apart: their count and each one's time)."""
+    """Wrap VisionFrontEnd.frame, push and colour_evidence, Tracker.step, LaserFrontEnd.push and
+    CompressedImage.decode, to add their wall time into the returned dict (the tracker's camera steps apart:
+    their count and each one's time; its laser steps summed)."""
     from fusetrack.filters.base import CAMERA
+    from fusetrack.laser.frontend import LaserFrontEnd
+    from fusetrack.messages import CompressedImage
     from fusetrack.tracking.tracker import Tracker
     from fusetrack.vision import frontend
 
-    spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": []}
+    spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": [], "camera_steps_cpu_s": [],
+                   "laser_steps_s": 0.0, "laser_s": 0.0, "decode_s": 0.0}
     cls = frontend.VisionFrontEnd
     original = {name: getattr(cls, name) for name in ("frame", "push", "colour_evidence")}
-    step = Tracker.step
+    step, push, decode = Tracker.step, LaserFrontEnd.push, CompressedImage.decode
 
     def timed(name: str):  # noqa: ANN202
         def wrapper(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
@@ -78,21 +84,38 @@ def _vision_timer() -> tuple[dict, object]:
         return wrapper
 
     def tracker_step(self, stamp_ns, laser_pose, detections, colour=None, reporting=None):  # noqa: ANN001, ANN202
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             return step(self, stamp_ns, laser_pose, detections, colour, reporting)
         finally:
             if reporting is not None and list(reporting) == [CAMERA]:
                 spent["camera_steps_s"].append(time.perf_counter() - t)
+                spent["camera_steps_cpu_s"].append(time.process_time() - c)
+            else:
+                spent["laser_steps_s"] += time.perf_counter() - t
+
+    def laser_push(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+        t = time.perf_counter()
+        try:
+            return push(self, *a, **k)
+        finally:
+            spent["laser_s"] += time.perf_counter() - t
+
+    def timed_decode(self):  # noqa: ANN001, ANN202
+        t = time.perf_counter()
+        try:
+            return decode(self)
+        finally:
+            spent["decode_s"] += time.perf_counter() - t
 
     for name in original:
         setattr(cls, name, timed(name))
-    Tracker.step = tracker_step
+    Tracker.step, LaserFrontEnd.push, CompressedImage.decode = tracker_step, laser_push, timed_decode
 
     def restore() -> None:
         for name, fn in original.items():
             setattr(cls, name, fn)
-        Tracker.step = step
+        Tracker.step, LaserFrontEnd.push, CompressedImage.decode = step, push, decode
 
     return spent, restore
 
@@ -122,10 +145,10 @@ def _floor_ms(bag: Path, reference: np.ndarray, n: int = 60) -> tuple[float, flo
     return (time.perf_counter() - t) / len(frames) * 1e3, decode
 
 
-def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> float:
-    """One FPF step at N = 100 [ms]: predict 1/15 s, update with one camera measurement and the colour evidence of
-    a real frame (the vision front end's, on the bag's first frame), and its estimate, as a tracker's camera step
-    asks of its target's filter."""
+def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> tuple[float, float]:
+    """One FPF step at N = 100 [ms], wall and process CPU time (medians): predict 1/15 s, update with one camera
+    measurement and the colour evidence of a real frame (the vision front end's, on the bag's first frame), and
+    its estimate, as a tracker's camera step asks of its target's filter."""
     from fusetrack.filters import make_filter
     from fusetrack.filters.base import CAMERA, RangeBearing
     from fusetrack.filters.config import FilterConfig
@@ -147,14 +170,15 @@ def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> float:
     f.initialize(np.array([2.0, 0.0, 0.5, 0.0]), np.diag([0.05, 0.05, 0.25, 1.0]), 0)
     cov = np.diag([0.02**2, 0.02**2])
     dt = int(1e9 / 15)
-    times = []
+    times, cpu = [], []
     for k in range(1, n + 1):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         f.predict(k * dt)
         f.update([RangeBearing(CAMERA, np.array([2.0 + 0.5 * k / 15, 0.0]), cov, k * dt)], Pose2D(0, 0, 0), evidence)
         f.estimate()
         times.append(time.perf_counter() - t)
-    return float(np.median(times[n // 4 :]) * 1e3)
+        cpu.append(time.process_time() - c)
+    return float(np.median(times[n // 4 :]) * 1e3), float(np.median(cpu[n // 4 :]) * 1e3)
 
 
 def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
@@ -172,7 +196,7 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
                              reference=reference if mode == "given" else None)
     n = 0
     first = last = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         with open_reader(bag) as reader, warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -185,15 +209,25 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
                     n += 1
     finally:
         restore()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     log_s = (last - first) * 1e-9
     steps = spent["camera_steps_s"]
+    per_log_s = 1e3 / max(log_s, 1e-9)
+    # where a second of log goes [ms]: each part's wall time per log second; "rest" is reading the log
+    # (deserialising the messages), the pipeline's own work and the benchmark's timers
+    parts = {"laser_front_end": spent["laser_s"], "tracker_laser_steps": spent["laser_steps_s"],
+             "jpeg_decode": spent["decode_s"], "vision": spent["vision_s"], "tracker_camera_steps": sum(steps)}
+    parts["rest"] = wall - sum(parts.values())
     return {"scans": n, "frames": spent["frames"], "log_s": round(log_s, 2), "wall_s": round(wall, 3),
             "x_real_time": round(log_s / wall, 1), "ms_per_scan": round(wall / max(n, 1) * 1e3, 2),
+            # the process's CPU time: on a loaded machine the wall time also holds the waits for a core
+            "cpu_s": round(cpu, 3), "x_real_time_cpu": round(log_s / cpu, 1),
             "vision_ms_per_frame": round(spent["vision_s"] / max(spent["frames"], 1) * 1e3, 2),
             "vision_share": round(spent["vision_s"] / wall, 3),
             "camera_step_ms": round(float(np.median(steps)) * 1e3, 3) if steps else None,
-            "camera_steps_ms_per_log_s": round(sum(steps) * 1e3 / max(log_s, 1e-9), 1)}
+            "camera_step_cpu_ms": round(float(np.median(spent["camera_steps_cpu_s"])) * 1e3, 3) if steps else None,
+            "camera_steps_ms_per_log_s": round(sum(steps) * per_log_s, 1),
+            "ms_per_log_s": {k: round(v * per_log_s, 1) for k, v in parts.items()}}
 
 
 def speed(tmp: Path, duration_s: float) -> dict:
@@ -211,8 +245,11 @@ def speed(tmp: Path, duration_s: float) -> dict:
     out["floor_ms_per_frame"] = round(floor, 3)
     out["decode_ms_per_frame"] = round(decode, 3)
     out["vision_over_floor"] = round(out["given"]["vision_ms_per_frame"] / floor, 2)
-    out["filter_step_ms"] = round(_filter_step_ms(bag, reference), 4)
+    wall, cpu = _filter_step_ms(bag, reference)
+    out["filter_step_ms"], out["filter_step_cpu_ms"] = round(wall, 4), round(cpu, 4)
     out["tracker_over_filter"] = round(out["given"]["camera_step_ms"] / out["filter_step_ms"], 2)
+    # by CPU time too: on a loaded machine a longer step waits for the core more often than a short one
+    out["tracker_over_filter_cpu"] = round(out["given"]["camera_step_cpu_ms"] / out["filter_step_cpu_ms"], 2)
     return out
 
 
@@ -271,18 +308,26 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"fusetrack track with the camera, one core (target: at least {TARGET_X:g}x real time)")
     print(f"{'mode':<8} {'scans':>6} {'frames':>7} {'log [s]':>8} {'wall [s]':>9} {'x real time':>12} {'ms/scan':>8} "
-          f"{'vision ms/frame':>16} {'vision share':>13}")
+          f"{'vision ms/frame':>16} {'vision share':>13} {'cpu [s]':>8} {'x real time (cpu)':>18}")
     for mode in ("laser", "auto", "given"):
         r = fused[mode]
         print(f"{mode:<8} {r['scans']:>6} {r['frames']:>7} {r['log_s']:>8.1f} {r['wall_s']:>9.2f} "
               f"{r['x_real_time']:>12.1f} {r['ms_per_scan']:>8.2f} {r['vision_ms_per_frame']:>16.2f} "
-              f"{r['vision_share']:>13.1%}")
+              f"{r['vision_share']:>13.1%} {r['cpu_s']:>8.2f} {r['x_real_time_cpu']:>18.1f}")
+    print(f"where a second of log goes [ms of wall time; {TARGET_X:g}x real time is {1e3 / TARGET_X:.0f} ms in all]:")
+    keys = list(fused["laser"]["ms_per_log_s"])
+    print(f"{'mode':<8} " + " ".join(f"{k:>21}" for k in keys) + f" {'total':>8}")
+    for mode in ("laser", "auto", "given"):
+        part = fused[mode]["ms_per_log_s"]
+        print(f"{mode:<8} " + " ".join(f"{part[k]:>21.1f}" for k in keys) + f" {sum(part.values()):>8.1f}")
     print(f"floor (one cvtColor + one calcBackProject): {fused['floor_ms_per_frame']:.2f} ms per frame; vision / "
           f"floor: {fused['vision_over_floor']:.2f}x (issue 10's target: 3x); JPEG decode apart: "
           f"{fused['decode_ms_per_frame']:.2f} ms per frame")
     print(f"tracker camera step (given model, median): {fused['given']['camera_step_ms']:.3f} ms; FPF step at N = 100: "
           f"{fused['filter_step_ms']:.3f} ms; tracker / filter: {fused['tracker_over_filter']:.2f}x (issue 8's target: "
           f"3x); camera steps {fused['given']['camera_steps_ms_per_log_s']:.0f} ms per second of log")
+    print(f"  by process CPU time: tracker camera step {fused['given']['camera_step_cpu_ms']:.3f} ms, FPF step "
+          f"{fused['filter_step_cpu_ms']:.3f} ms, tracker / filter {fused['tracker_over_filter_cpu']:.2f}x")
     if mem is None:
         return 0
     print(f"\nmemory over a {mem['log_min']:.0f}-minute simulated log (target: peak RSS at most {TARGET_RSS_MB:g} MB): "

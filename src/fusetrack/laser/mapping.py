@@ -26,15 +26,18 @@ between two odometry poses O₁, O₂ is B⁻¹ (O₁⁻¹ O₂) B.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from fusetrack._jit import jit_kernels
 from fusetrack.errors import InputError
 from fusetrack.geometry.se2 import Pose2D, compose_arrays, wrap_angle
 from fusetrack.laser.config import MapConfig, ScanMatchConfig
@@ -76,11 +79,80 @@ class _Keyframe:
     scan: LaserScan
     mask: NDArray[np.bool_] | None
     pose: Pose2D  # laser in W
+    usable: int | None = None  # usable beams of its (decimated) scan, once known (masks do not change it)
 
 
 def _reason_key(reason: str) -> str:
     """A reason with its numbers replaced by N, so that reasons count together."""
     return re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "N", reason)
+
+
+def _points_nb(r, use, angle_min, inc, x, y, th, px, py):  # noqa: ANN001, ANN202 - numba kernel
+    """The ``use`` beams' end points put into W by the pose (x, y, th): the numbers of ``scan.angles()``,
+    ``r · cos a``, ``r · sin a`` and ``Pose2D.transform_points``, in their order."""
+    c, s = math.cos(th), math.sin(th)
+    m = 0
+    for b in range(r.shape[0]):
+        if use[b]:
+            a = angle_min + inc * float(b)
+            rr = float(r[b])
+            lx, ly = rr * math.cos(a), rr * math.sin(a)
+            px[m] = c * lx - s * ly + x
+            py[m] = s * lx + c * ly + y
+            m += 1
+
+
+def _cell_rows_nb(px, py, voxel, known, known_rows, keys, rows):  # noqa: ANN001, ANN202 - numba kernel
+    """Each point's cell key (``keys``) and its row (``rows``: −1 for a cell not in ``known``, the sorted keys
+    with their rows ``known_rows``); returns the number of points in new cells."""
+    missing = 0
+    n = known.shape[0]
+    for j in range(px.shape[0]):
+        key = ((np.int64(math.floor(px[j] / voxel)) + _KEY_OFFSET) << 32) | (np.int64(math.floor(py[j] / voxel))
+                                                                            + _KEY_OFFSET)
+        keys[j] = key
+        lo, hi = 0, n
+        while lo < hi:
+            mid = (lo + hi) >> 1
+            if known[mid] < key:
+                lo = mid + 1
+            else:
+                hi = mid
+        if lo < n and known[lo] == key:
+            rows[j] = known_rows[lo]
+        else:
+            rows[j] = -1
+            missing += 1
+    return missing
+
+
+def _accumulate_nb(px, py, rows, sums, counts, scan_sums, scan_counts):  # noqa: ANN001, ANN202 - numba kernel
+    """Add a scan's points to their rows' sums and counts: first the scan's own sum per row (its points in
+    order, from 0), then that into the map's, so a cell's mean is the same whatever the order of the cells."""
+    touched = np.empty(rows.shape[0], dtype=np.int64)
+    nt = 0
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        if scan_counts[r] == 0:
+            touched[nt] = r
+            nt += 1
+        scan_sums[r, 0] += px[j]
+        scan_sums[r, 1] += py[j]
+        scan_counts[r] += 1
+    for t in range(nt):
+        r = touched[t]
+        sums[r, 0] += scan_sums[r, 0]
+        sums[r, 1] += scan_sums[r, 1]
+        counts[r] += scan_counts[r]
+        scan_sums[r, 0] = 0.0
+        scan_sums[r, 1] = 0.0
+        scan_counts[r] = 0
+
+
+@functools.cache
+def _map_kernels() -> SimpleNamespace:
+    """The compiled voxel-map kernels, on first use."""
+    return jit_kernels("the static map", points=_points_nb, cell_rows=_cell_rows_nb, accumulate=_accumulate_nb)
 
 
 class LaserLocaliser:
@@ -118,10 +190,15 @@ class LaserLocaliser:
         self._scaled_configs: dict[int, ScanMatchConfig] = {}
         self._decimation_cache: list[tuple] = []  # the last two (scan, mask, decimated scan, decimated mask)
         self._since_recovery = 1 << 30  # failed scans since the last recovery attempt
-        # Voxel map: cell key → row; per-row sums of x, y and point counts.
-        self._cells: dict[int, int] = {}
+        # Voxel map: the cells' keys in ascending order with each one's row; per-row sums of x, y and point
+        # counts (rows in the order the cells were first seen); a scan's own sums per row (zero between scans).
+        self._n_cells = 0
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._key_rows = np.zeros(0, dtype=np.int64)
         self._sums = np.zeros((1024, 2))
         self._counts = np.zeros(1024, dtype=np.int64)
+        self._scan_sums = np.zeros((1024, 2))
+        self._scan_counts = np.zeros(1024, dtype=np.int64)
 
     # ------------------------------------------------------------------------------------------------ state
     @property
@@ -185,11 +262,13 @@ class LaserLocaliser:
         kf = self._keyframe
         ref, ref_mask = self._decimated(kf.scan, kf.mask)
         cur, cur_mask = self._decimated(scan, static_mask)
+        if kf.usable is None:
+            kf.usable = self._usable_count(ref)
         match = match_scans(
             ref,
             cur,
             kf.pose.between(guess),
-            self._scaled_match_config(min(self._usable_count(ref), self._usable_count(cur))),
+            self._scaled_match_config(min(kf.usable, usable if cur is scan else self._usable_count(cur))),
             reference_mask=ref_mask,
             current_mask=cur_mask,
         )
@@ -410,38 +489,38 @@ class LaserLocaliser:
             use &= mask
         if not use.any():
             return
-        a = scan.angles()[use]
-        rr = r[use].astype(np.float64)
-        pts = pose.transform_points(np.column_stack([rr * np.cos(a), rr * np.sin(a)]))
-        cell = np.floor(pts / self.config.voxel_m).astype(np.int64)
-        keys = ((cell[:, 0] + _KEY_OFFSET) << 32) | (cell[:, 1] + _KEY_OFFSET)
-        ukeys, inv = np.unique(keys, return_inverse=True)
-        sx = np.bincount(inv, weights=pts[:, 0])
-        sy = np.bincount(inv, weights=pts[:, 1])
-        cnt = np.bincount(inv)
-        rows = np.empty(len(ukeys), dtype=np.int64)
-        cells = self._cells
-        for i, k in enumerate(ukeys.tolist()):
-            row = cells.get(k)
-            if row is None:
-                row = cells[k] = len(cells)
-            rows[i] = row
-        if len(cells) > len(self._counts):
-            grow = max(len(cells), 2 * len(self._counts))
-            self._sums = np.vstack([self._sums, np.zeros((grow - len(self._sums), 2))])
-            self._counts = np.concatenate([self._counts, np.zeros(grow - len(self._counts), dtype=np.int64)])
-        self._sums[rows, 0] += sx
-        self._sums[rows, 1] += sy
-        self._counts[rows] += cnt
+        n = int(use.sum())
+        px, py = np.empty(n), np.empty(n)
+        keys = np.empty(n, dtype=np.int64)
+        rows = np.empty(n, dtype=np.int64)
+        k = _map_kernels()
+        k.points(np.ascontiguousarray(r), use, float(scan.angle_min), float(scan.angle_increment), pose.x, pose.y,
+                 pose.theta, px, py)
+        missing = k.cell_rows(px, py, float(self.config.voxel_m), self._keys, self._key_rows, keys, rows)
+        if missing:  # new cells: rows in ascending order of their keys, after the existing ones
+            lost = rows < 0
+            new = np.unique(keys[lost])
+            at = np.searchsorted(self._keys, new)
+            self._keys = np.insert(self._keys, at, new)
+            self._key_rows = np.insert(self._key_rows, at, self._n_cells + np.arange(len(new)))
+            rows[lost] = self._n_cells + np.searchsorted(new, keys[lost])
+            self._n_cells += len(new)
+            if self._n_cells > len(self._counts):
+                grow = max(self._n_cells, 2 * len(self._counts))
+                self._sums = np.vstack([self._sums, np.zeros((grow - len(self._sums), 2))])
+                self._counts = np.concatenate([self._counts, np.zeros(grow - len(self._counts), dtype=np.int64)])
+                self._scan_sums = np.zeros_like(self._sums)
+                self._scan_counts = np.zeros_like(self._counts)
+        k.accumulate(px, py, rows, self._sums, self._counts, self._scan_sums, self._scan_counts)
 
     def map_points(self) -> NDArray[np.float64]:
         """The static map: one point per occupied ``voxel_m`` cell, the mean of its points, (M, 2) [m] in W."""
-        n = len(self._cells)
+        n = self._n_cells
         return self._sums[:n] / self._counts[:n, None] if n else np.zeros((0, 2))
 
     def map_counts(self) -> NDArray[np.int64]:
         """Points averaged into each map cell (M,), in the order of :meth:`map_points`."""
-        return self._counts[: len(self._cells)].copy()
+        return self._counts[: self._n_cells].copy()
 
     # ------------------------------------------------------------------------------------------------ export
     def save_map_csv(self, path: str | Path) -> Path:

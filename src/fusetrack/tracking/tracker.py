@@ -58,13 +58,36 @@ class TrackerWarning(UserWarning):
     """A detection the tracker skipped or repaired (see :meth:`Tracker.step`)."""
 
 
+try:  # numpy's LAPACK determinant behind np.linalg.det, without the wrapper (the same number)
+    from numpy.linalg import _umath_linalg as _lapack
+except ImportError:  # pragma: no cover
+    _lapack = None
+
+
+def _det(c: NDArray[np.float64]) -> float:
+    if _lapack is not None:
+        with np.errstate(all="ignore"):
+            return float(_lapack.det(c, signature="d->d"))
+    return float(np.linalg.det(c))  # pragma: no cover
+
+
 def _positive_definite(c: NDArray[np.float64]) -> bool:
     """Whether a finite (2, 2) ``c`` is symmetric (as ``np.allclose(c, c.T)``: |x − y| ≤ 1e-8 + 1e-5 |y| both ways,
     written out on the two off-diagonal floats: allclose costs more than the rest of a detection's check) and
     positive definite."""
-    _, b, c10, _ = c.ravel().tolist()
+    c00, b, c10, _ = c.ravel().tolist()
     symmetric = abs(b - c10) <= 1e-8 + 1e-5 * abs(c10) and abs(c10 - b) <= 1e-8 + 1e-5 * abs(b)
-    return bool(symmetric and c[0, 0] > 0.0 and np.linalg.det(c) > 0.0)
+    return bool(symmetric and c00 > 0.0 and _det(c) > 0.0)
+
+
+def _wrap(a: float) -> float:
+    """``wrap_angle`` of one float (the same number: Python's float modulo is numpy's)."""
+    return math.pi - ((math.pi - a) % (2.0 * math.pi))
+
+
+def _all_finite(a: NDArray[np.float64]) -> bool:
+    """``np.all(np.isfinite(a))`` for a small array, on its floats."""
+    return all(math.isfinite(v) for v in a.ravel().tolist())
 
 
 @dataclass(frozen=True)
@@ -247,6 +270,7 @@ class Tracker:
         self._last_target_xy: NDArray[np.float64] | None = None
         self._last_stamp: int | None = None
         self._input_index: list[int] = []  # this step's kept detections → their index in the caller's list
+        self._distances: dict[tuple[int, int], tuple] = {}
         # probe the name now so a typo fails at construction, not at the first detection
         make_filter(filter_name, n_particles, self.filter_config, np.random.default_rng(0))
 
@@ -269,7 +293,7 @@ class Tracker:
             if d.sensor not in (LASER, CAMERA):
                 raise input_error("detection", f"unknown sensor {d.sensor!r} (expected {LASER!r} or {CAMERA!r})")
             z = np.asarray(d.measurement.z, dtype=np.float64)
-            if z.shape != (2,) or not np.all(np.isfinite(z)) or z[0] <= 0.0:
+            if z.shape != (2,) or not _all_finite(z) or z[0] <= 0.0:
                 warnings.warn(
                     f"tracker: skipped a {d.sensor} detection at {stamp_ns} ns with z = {z.tolist()!r}",
                     TrackerWarning,
@@ -277,7 +301,7 @@ class Tracker:
                 )
                 continue
             cov = np.asarray(d.measurement.covariance, dtype=np.float64)
-            if cov.shape != (2, 2) or not np.all(np.isfinite(cov)) or not _positive_definite(cov):
+            if cov.shape != (2, 2) or not _all_finite(cov) or not _positive_definite(cov):
                 warnings.warn(
                     f"tracker: a {d.sensor} detection at {stamp_ns} ns has covariance {cov.tolist()!r}; "
                     "using the sensor's configured one",
@@ -307,6 +331,7 @@ class Tracker:
         if self._last_stamp is not None and stamp_ns < self._last_stamp:
             raise input_error("tracker", f"stamp {stamp_ns} ns is before the previous step's {self._last_stamp} ns")
         self._last_stamp = stamp_ns
+        self._distances = {}  # this step's D_B, (id(model), id(histogram)) → (model, histogram, D_B)
         cfg = self.config
         pose_arr = laser_pose.as_array()
         dets, self._input_index = self._checked(detections, stamp_ns)
@@ -387,11 +412,18 @@ class Tracker:
         return any(used is None or sensor in used for sensor in reporting)
 
     def _predicted(self, t: _Managed, pose: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        from fusetrack.filters.models import range_bearing, range_bearing_jacobian
+        """The track's predicted measurement [r, φ] and J P Jᵀ: ``filters.models.range_bearing`` and its Jacobian
+        for one state, written out on floats (the same operations: libm's hypot through numpy, atan2, the wrap)."""
+        from fusetrack.filters.models import MIN_RANGE
 
         est = self._estimate(t)
-        zp = range_bearing(est.mean, pose)[0]
-        J = range_bearing_jacobian(est.mean, pose)[0][:, :2]
+        mx, my = np.asarray(est.mean, dtype=np.float64)[:2].tolist()
+        xl, yl, tl = pose.tolist()
+        dx, dy = mx - xl, my - yl
+        zp = np.array([float(np.hypot(dx, dy)), _wrap(math.atan2(dy, dx) - tl)])
+        r2 = max(dx * dx + dy * dy, MIN_RANGE**2)
+        r = math.sqrt(r2)
+        J = np.array([[dx / r, dy / r], [-dy / r2, dx / r2]])
         P = np.asarray(est.covariance, dtype=np.float64)[:2, :2]
         return zp, J @ P @ J.T
 
@@ -405,7 +437,7 @@ class Tracker:
         for i in cam_idx:
             d = dets[i]
             if self.target_reference is not None and d.histogram is not None:
-                level = bhattacharyya_distance(self.target_reference, d.histogram)
+                level = self._distance(self.target_reference, d.histogram)
             elif d.colour_distance is not None:
                 level = float(d.colour_distance)
             else:
@@ -416,6 +448,16 @@ class Tracker:
             return None
         return make_colour_evidence(np.array(centres), np.array(levels), self.config.colour_background,
                                     self.config.colour_radius_m)
+
+    def _distance(self, model: NDArray[np.float64], histogram: NDArray[np.float64]) -> float:
+        """``bhattacharyya_distance(model, histogram)``, computed once per step for each pair of arrays (the
+        target's reference against a detection's histogram is asked for by the colour evidence, the association
+        and the colour learning). A track's model is replaced, never changed in place, when it learns."""
+        key = (id(model), id(histogram))
+        hit = self._distances.get(key)
+        if hit is None or hit[0] is not model or hit[1] is not histogram:
+            hit = self._distances[key] = (model, histogram, bhattacharyya_distance(model, histogram))
+        return hit[2]
 
     def _colour_cost(self, t: _Managed, d: Detection, at_detection: float | None = None) -> float:
         """D_B between a track's colour model and a detection; ``nan`` when there is nothing to compare.
@@ -428,12 +470,12 @@ class Tracker:
             return at_detection
         if is_target and self.target_reference is not None:
             if d.histogram is not None:
-                return bhattacharyya_distance(self.target_reference, d.histogram)
+                return self._distance(self.target_reference, d.histogram)
             if d.colour_distance is not None:
                 return float(d.colour_distance)
             return float("nan")
         if t.colour_model is not None and d.histogram is not None and t.n_colour >= self.config.colour_min_samples:
-            return bhattacharyya_distance(t.colour_model, d.histogram)
+            return self._distance(t.colour_model, d.histogram)
         return float("nan")
 
     def _assign(
@@ -542,7 +584,7 @@ class Tracker:
         a = self.config.colour_memory
         dist = None
         if self.target_reference is not None and d.histogram is not None:
-            dist = bhattacharyya_distance(self.target_reference, d.histogram)
+            dist = self._distance(self.target_reference, d.histogram)
         elif d.colour_distance is not None:
             dist = float(d.colour_distance)
         if dist is not None:
