@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from conftest import CROSSING  # noqa: E402 - the session's simulated §5.4 run (tests/conftest.py)
 from fusetrack.cli import main
@@ -278,16 +279,22 @@ def test_fusetrack_track_on_the_bag_gives_the_in_memory_experiments_target_track
     track as the experiment (fusetrack.experiments.paper.run_once) on the simulator in memory, same seed and the
     paper's given shoe model: one pipeline. And it stays on person A (§5.4)."""
     from fusetrack.experiments.fused_tracking import shoe_reference
-    from fusetrack.experiments.paper import run_once
+    from fusetrack.experiments.paper import PAPER_LEG_CONFIG, run_once
     from fusetrack.sim.reader import SimulationReader
     from fusetrack.vision.target_shoes import write_shoe_histogram
 
     reader = SimulationReader(SCENARIO, SEED, DURATION_S)
     write_shoe_histogram(tmp_path / "given.yaml", shoe_reference(reader.run.scenario.target.shoe_color, reader.config))
-    in_memory = run_once({"scenario": SCENARIO, "seed": SEED, "duration_s": DURATION_S,
+    # The camera's contact points with the constant heel offset on both sides: the default fits the walking
+    # direction to the front end's own Z_C, which turns the bag's float32 bearings (below) into other shoe-yaw
+    # corrections from 3.3 s on (measured with it: identical for 33 of 247 steps, median 2.6 mm, max 1.7 cm).
+    constant_yaw = {"shoe_yaw_from": "constant"}
+    in_memory = run_once({"scenario": SCENARIO, "seed": SEED, "duration_s": DURATION_S, "vision_config": constant_yaw,
                           "members": [("FPF", 100, True)], "keep": ("FPF@100",)})["members"]["FPF@100"]
+    # the experiment's settings (the arc correction of the simulated round legs), given as a user would
+    (tmp_path / "legs.yaml").write_text(yaml.safe_dump({"legs": PAPER_LEG_CONFIG, "vision": constant_yaw}))
     _track(sim_bag, tmp_path / "o", "--target-shoes", str(tmp_path / "given.yaml"), "--seed", str(SEED),
-           "--no-mcap")
+           "--no-mcap", "--config", str(tmp_path / "legs.yaml"))
     rows = [r for r in _rows(tmp_path / "o" / "tracks.csv") if r["target"] == "1"]
     est = np.asarray(in_memory["series"]["estimate"], dtype=np.float64)
     t = np.asarray(in_memory["series"]["t_s"])
@@ -296,9 +303,9 @@ def test_fusetrack_track_on_the_bag_gives_the_in_memory_experiments_target_track
             if round(float(tk), 3) in got and np.all(np.isfinite(e))]
     assert len(both) > 0.95 * len(t)
     diff = np.array([np.hypot(a[0] - b[0], a[1] - b[1]) for a, b in both])
-    # Identical for the first half of the run (tracks.csv holds 4 decimals); the bag stores the scans' angles as
-    # float32 (ROS), so the beams' bearings differ in the 8th digit and the particle draws part slowly after
-    # resampling: measured max 1.6 cm against the track's 6 cm error.
+    # Identical for the first two thirds of the run (tracks.csv holds 4 decimals); the bag stores the scans' angles
+    # as float32 (ROS), so the beams' bearings differ in the 8th digit and the particle draws part slowly after
+    # resampling: measured identical for 166 of 247 steps, then apart by at most 1.7 cm.
     assert np.median(diff) < 1e-3 and diff.max() < 0.03
     assert in_memory["steps_on_other"] == 0
 

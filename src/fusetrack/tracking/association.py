@@ -15,6 +15,7 @@ the kinematics (Eq. 12). Minimising its sum over the assignment is the maximum-l
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,16 +155,27 @@ def associate(
     finite_cost = np.where(allowed, cost, np.nan)
     shift = -np.nanmin(finite_cost) if np.any(allowed) else 0.0
     solver_cost = np.where(allowed, cost + max(shift, 0.0), _FORBIDDEN)
+    return _solved(solver_cost, lambda r, c: bool(allowed[r, c]), d2, np.where(allowed, cost, np.inf))
+
+
+def _solved(
+    solver_cost: NDArray[np.float64],
+    allowed: Callable[[int, int], bool],
+    mahalanobis2: NDArray[np.float64],
+    cost: NDArray[np.float64],
+) -> Association:
+    """The optimal assignment of ``solver_cost`` (n_t, n_d), keeping only the ``allowed`` (track, detection) pairs."""
+    n_t, n_d = solver_cost.shape
     rows, cols = linear_sum_assignment(solver_cost)
-    pairs = sorted((int(r), int(c)) for r, c in zip(rows, cols, strict=True) if allowed[r, c])
+    pairs = sorted((int(r), int(c)) for r, c in zip(rows, cols, strict=True) if allowed(int(r), int(c)))
     used_t = {p[0] for p in pairs}
     used_d = {p[1] for p in pairs}
     return Association(
         pairs=pairs,
         unassigned_tracks=[i for i in range(n_t) if i not in used_t],
         unassigned_detections=[j for j in range(n_d) if j not in used_d],
-        mahalanobis2=d2,
-        cost=np.where(allowed, cost, np.inf),
+        mahalanobis2=mahalanobis2,
+        cost=cost,
     )
 
 
@@ -216,17 +228,12 @@ def _associate_small(
     shift = max(-min(allowed_costs), 0.0) if allowed_costs else 0.0
     solver_cost = np.array([[cost[i][j] + shift if allowed[i][j] else _FORBIDDEN for j in range(n_d)]
                             for i in range(n_t)])
-    rows, cols = linear_sum_assignment(solver_cost)
-    pairs = sorted((int(r), int(c)) for r, c in zip(rows, cols, strict=True) if allowed[r][c])
-    used_t = {p[0] for p in pairs}
-    used_d = {p[1] for p in pairs}
-    return Association(
-        pairs=pairs,
-        unassigned_tracks=[i for i in range(n_t) if i not in used_t],
-        unassigned_detections=[j for j in range(n_d) if j not in used_d],
-        mahalanobis2=np.array(d2, dtype=np.float64).reshape(n_t, n_d),
-        cost=np.array([[cost[i][j] if allowed[i][j] else np.inf for j in range(n_d)] for i in range(n_t)],
-                      dtype=np.float64).reshape(n_t, n_d),
+    return _solved(
+        solver_cost,
+        lambda r, c: bool(allowed[r][c]),
+        np.array(d2, dtype=np.float64).reshape(n_t, n_d),
+        np.array([[cost[i][j] if allowed[i][j] else np.inf for j in range(n_d)] for i in range(n_t)],
+                 dtype=np.float64).reshape(n_t, n_d),
     )
 
 
