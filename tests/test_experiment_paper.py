@@ -63,3 +63,43 @@ def test_fig8_and_the_crossing_meet_the_papers_figures(quick: Path) -> None:
     assert cal["check"]["mean_m"] <= 0.0117 and cal["check"]["max_m"] <= 0.025
     assert cal["translation_error_m"] < 0.01 and cal["rotation_error_deg"] < 0.5
     assert (quick / "extrinsics.yaml").is_file()
+
+
+def _children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux /proc)."""
+    kids: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            kids += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return kids
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc to see the worker processes")
+def test_sigterm_stops_the_worker_processes_at_once(tmp_path: Path) -> None:
+    """SIGTERM while both workers run: the command exits 130 within seconds and no worker is left (before, the
+    executor's exit waited for every queued run: 82 s on 2 cores for --quick)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fusetrack.cli", "experiment", "paper", "--quick", "--workers", "2",
+         "--out", str(tmp_path / "out"), "-q"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None and len(_children(proc.pid)) < 2:
+        time.sleep(0.1)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2, "the experiment never started its two workers"
+    time.sleep(1.0)  # the workers are inside their runs
+    proc.send_signal(signal.SIGTERM)
+    sent = time.monotonic()
+    _, err = proc.communicate(timeout=120)
+    took = time.monotonic() - sent
+    assert proc.returncode == 130, err
+    assert took < 10.0, f"took {took:.1f} s to stop"  # measured 0.4 s
+    assert not [w for w in workers if Path(f"/proc/{w}").exists()]

@@ -494,17 +494,39 @@ def map_runs(fn: Any, tasks: list[dict], workers: int, progress: bool) -> list[d
                 if bar is not None:
                     bar.update()
             return out
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers)
+        try:
             futures = [pool.submit(fn, t) for t in tasks]
             out = []
             for f in futures:
                 out.append(f.result())
                 if bar is not None:
                     bar.update()
-            return out
+        except BaseException:
+            # Ctrl-C or SIGTERM (raised here as KeyboardInterrupt): the executor's own exit would wait for every
+            # running run to finish (minutes); stop the workers now instead. The SIGTERM handler reaches only
+            # this process, so the workers are terminated by hand.
+            _stop_workers(pool)
+            raise
+        pool.shutdown(wait=True)
+        return out
     finally:
         if bar is not None:
             bar.close()
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel a pool's queued runs and terminate its running workers without waiting for them."""
+    # the worker processes are private state, but there is no public way to stop them before Python 3.14
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    # SIGKILL, not SIGTERM: a forked worker inherits the SIGTERM-as-Ctrl-C handler, and the executor's worker
+    # loop catches the KeyboardInterrupt of its run and waits for the next one
+    for process in processes:
+        if process.is_alive():
+            process.kill()
+    for process in processes:
+        process.join(timeout=5)
 
 
 def front_end_errors(series: dict) -> dict:
