@@ -26,6 +26,18 @@ def test_wrap_angle_arrays_stay_in_interval() -> None:
     assert np.allclose(np.cos(w), np.cos(a)) and np.allclose(np.sin(w), np.sin(a))
 
 
+def test_wrap_angle_python_floats_match_the_array_path_bit_for_bit() -> None:
+    """A Python float takes the scalar fast path; its result is the same bits as numpy's ``np.mod`` on the same
+    value (heading outputs written to tracks.csv and trajectory.tum must not move with the path taken)."""
+    rng = np.random.default_rng(5)
+    values = np.concatenate([rng.normal(0.0, 10.0, 20000), rng.uniform(-1e6, 1e6, 5000),
+                             [0.0, -0.0, np.pi, -np.pi, 3 * np.pi, 2 * np.pi, -2 * np.pi, 1e-300]])
+    array_path = wrap_angle(values)
+    scalar_path = np.array([wrap_angle(float(v)) for v in values])
+    assert np.array_equal(array_path.view(np.int64), scalar_path.view(np.int64))
+    assert isinstance(wrap_angle(1.0), float) and isinstance(wrap_angle(7), float)
+
+
 def test_compose_matches_homogeneous_matrices() -> None:
     rng = np.random.default_rng(3)
     for _ in range(20):

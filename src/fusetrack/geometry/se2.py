@@ -7,6 +7,7 @@ A pose ``Pose2D(x, y, theta)`` of frame B in frame A maps B-coordinates to A-coo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,10 @@ def wrap_angle(angle: ArrayLike) -> NDArray[np.float64] | float:
 
     Works on scalars (returns a float) and arrays of any shape (returns an array).
     """
+    if type(angle) is float or type(angle) is int:
+        # scalar fast path (a pose's heading: ~40 per scan): Python's float % is numpy's np.mod for one float64
+        # (fmod, then the divisor's sign), so the result is the same bits
+        return math.pi - (math.pi - angle) % TWO_PI
     a = np.asarray(angle, dtype=np.float64)
     wrapped = np.pi - np.mod(np.pi - a, TWO_PI)
     if wrapped.ndim == 0:
