@@ -37,8 +37,9 @@ Protocol (``fusetrack evaluate filters``):
   (:mod:`fusetrack.experiments.noise_model`) — the model the filters and the bound assume, so the table
   measures the filters. ``noise="measured"`` adds the measured biases and step-to-step correlations of an
   uncorrected detector (:data:`fusetrack.experiments.synthetic.MEASURED_ERRORS`) — or, ``corrected=True``
-  (the default), the residual biases of the front ends with their corrections (laser arc offset, camera heel
-  offset: :data:`~fusetrack.experiments.synthetic.CORRECTED_ERRORS`); the bound is for white, unbiased noise.
+  (the default), the residual biases of the front ends with their corrections (the laser's arc offset, the camera's
+  contact points moved to the leg axes from the shoe geometry at the walking direction:
+  :data:`~fusetrack.experiments.synthetic.CORRECTED_ERRORS`); the bound is for white, unbiased noise.
 * recovery: ``recovery=False`` turns the particle filters' re-initialisation off (to measure it).
 """
 
@@ -398,13 +399,14 @@ def fusion_check_lines(result: dict[str, Any]) -> list[str]:
     if not all(k in mean for k in ("FPF", "LPF", "CI")):
         return []
     lines = ["", "fusion on the measured errors: FPF mean error <= LPF's and <= CI's at every N >= 10"]
-    failed = False
+    failed: list[tuple[str, float]] = []  # (N, the FPF's deficit to the better of LPF and CI, relative)
     for c in sorted(mean["FPF"], key=int):
         if int(c) < 10 or c not in mean["LPF"]:
             continue
         fpf, lpf, ci = mean["FPF"][c], mean["LPF"][c], mean["CI"]
         ok = fpf <= lpf and fpf <= ci
-        failed |= not ok
+        if not ok:
+            failed.append((c, fpf / min(lpf, ci) - 1.0))
         lines.append(f"  N={c:<4} FPF {fpf:.5f}  LPF {lpf:.5f} ({100 * (fpf / lpf - 1):+.1f} %)  "
                      f"CI {ci:.5f} ({100 * (fpf / ci - 1):+.1f} %)  {'PASS' if ok else 'FAIL'}")
     biases = result.get("measured_biases") or {}
@@ -413,8 +415,16 @@ def fusion_check_lines(result: dict[str, Any]) -> list[str]:
             f"  why (measured; docs/filters.md): the camera's range bias {100 * biases['camera_bias_r_m']:+.1f} cm "
             f"against the laser's {100 * biases['laser_bias_r_m']:+.1f} cm, on the same side: with the camera's "
             "bias set to 0 the FPF leads the LPF by 4-5 %."
-            + (" With the corrections, 44 % of the camera's comes from the 11 % of steps where the person walks "
-               "towards the camera (the toes, not the heels, nearest: -5.9 cm), which a constant heel offset "
-               "cannot remove; the shoe geometry's offset at the walking direction would (docs/filters.md)."
+            + (" With the corrections the front end moves each contact point to the leg axis from the shoe geometry "
+               "at the walking direction; what is left is where the simulated box shoes' corners stick out past "
+               "the rounded footprint (-2.5 cm walking towards the camera, -1.5 cm away)."
                if result.get("corrected") else ""))
+        largest = max(mean["FPF"], key=int)
+        for c, deficit in failed:
+            excess = mean["FPF"][c] / mean["FPF"][largest] - 1.0
+            if int(c) < int(largest) and excess > deficit:
+                lines.append(
+                    f"  at N={c} the FPF is {100 * excess:+.1f} % above its own N={largest} figure, more than its "
+                    f"{100 * deficit:.1f} % deficit: {c} particles' Monte-Carlo error, which CI and the EKF "
+                    "(Gaussian, no particles) do not have.")
     return lines

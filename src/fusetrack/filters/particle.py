@@ -225,8 +225,9 @@ class ParticleFilter(PersonFilter):
     ``proposal``: "optimal" (linearised optimal importance function, FPF) or "bootstrap" (BF).
     ``sensors``: the sensor names fused (``None`` = all; LPF = ("laser",), VPF = ("camera",)).
     ``diversity``: overrides ``config.diversity`` ("paper", "regularised", "none").
-    Particles (N, 4) and log weights (N,) are :attr:`particles` and :attr:`log_weights`. A step writes
-    new particles into a new array but updates the log weights in place (copy them to keep a snapshot).
+    Particles (N, 4) and log weights (N,) are :attr:`particles` and :attr:`log_weights`. A step writes the
+    new particles into one of three work arrays that the filter reuses (a step later or two) and updates the
+    log weights in place: copy either to keep a snapshot.
     """
 
     def __init__(
@@ -280,6 +281,11 @@ class ParticleFilter(PersonFilter):
         self._r = np.empty(self.n if config.resampling == "stratified" else 1)  # resampling uniforms
         self._u = np.empty((self.n, 2))  # the diversity step's uniforms
         self._fxy = np.empty((2, self.n))  # [m] f(X)'s positions
+        # work arrays for the moved / resampled particles (N, 4) and the gathered (v′, φ′) (N, 2), reused from
+        # step to step (_buffer): a fresh array of megabytes every step costs its page faults again (≈ 12 ns a
+        # particle at N = 10⁴-10⁵, more than resampling itself)
+        self._pool4: list[NDArray[np.float64]] = []
+        self._pool2: list[NDArray[np.float64]] = []
         self._dxy = np.empty((2, self.n))  # [m] positions − the laser's (rows contiguous)
         self._w.fill(1.0 / self.n)
         # recovery (config.recovery): consecutive updates whose every measurement failed the innovation gate
@@ -289,6 +295,18 @@ class ParticleFilter(PersonFilter):
         self._kern = _kernels()
 
     # --- bookkeeping --------------------------------------------------------------------------------------
+    def _buffer(self, pool: list[NDArray[np.float64]], width: int) -> NDArray[np.float64]:
+        """A work array (N, width) from ``pool`` that is neither :attr:`particles` nor holds the (v′, φ′) of the
+        Rao-Blackwellised report (``_vphi`` or the array it is a view of); a new one only when all are busy."""
+        vphi = self._vphi
+        busy = (self.particles, vphi, None if vphi is None else vphi.base)
+        for b in pool:
+            if not any(b is x for x in busy):
+                return b
+        b = np.empty((self.n, width))
+        pool.append(b)
+        return b
+
     # --- interface ----------------------------------------------------------------------------------------
     def initialize(self, mean: NDArray[np.float64], covariance: NDArray[np.float64], stamp_ns: int) -> None:
         m, c, notes = check_initial(mean, covariance, self.name)
@@ -350,7 +368,7 @@ class ParticleFilter(PersonFilter):
         sym = False  # R's off-diagonal as models.gaussian_logpdf_2d takes it (the FPF symmetrises it)
         q0, q1 = self._q2[0] * dt, self._q2[1] * dt  # [m²] Σ_P(dt) of the position
         if dt > 0.0:
-            out = np.empty((self.n, 4))
+            out = self._buffer(self._pool4, 4)
             eps = standard_normals(self.rng, self._eps)  # drawn up front: a recovery below skips the move
             if self.proposal == "optimal" and m > 0:
                 kern.motion_offsets(X, dt, xl, yl, self._fxy, dxy)
@@ -501,7 +519,7 @@ class ParticleFilter(PersonFilter):
         else:
             k = 0.0
             u = _NO_UNIFORMS
-        X = np.empty((self.n, 4))
+        X = self._buffer(self._pool4, 4)
         # the diversity step's σ is floored at 1 mm (_MIN_SPREAD): a cloud collapsed onto one particle
         # (N_eff → 1) would otherwise give a zero-width ER and a singular covariance; 1 mm is far below
         # any posterior spread here
@@ -509,9 +527,12 @@ class ParticleFilter(PersonFilter):
         # (std kσ/√3) has at least the one-step posterior spread of the proposal (_spread_floor, from the
         # innovation gate), not a zero width; 1 mm below that for round-off only
         floor = max(self._spread_floor * math.sqrt(3.0) / k, _MIN_SPREAD) if paper else _MIN_SPREAD
-        self._kern.resample_into(self.particles, w, self._r, idx, have_idx, u, k, floor, X)
-        if self._vphi is not None:  # the (v, φ) before the last move's noise go with their particles
-            self._vphi = self._vphi[idx]
+        # the (v, φ) before the last move's noise go with their particles (gathered in the same kernel)
+        V = _NO_UNIFORMS if self._vphi is None else self._vphi
+        vout = _NO_UNIFORMS if self._vphi is None else self._buffer(self._pool2, 2)
+        self._kern.resample_into(self.particles, w, self._r, idx, have_idx, u, k, floor, X, V, vout)
+        if self._vphi is not None:
+            self._vphi = vout
         if self.diversity == "regularised" and self.n > 1:
             mean, cov = weighted_moments(X, np.full(self.n, 1.0 / self.n))
             d = 4

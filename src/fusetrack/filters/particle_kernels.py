@@ -718,19 +718,27 @@ def _normalise(logw, w, top, s):  # noqa: ANN001 - numba kernel
     return 1.0 / s2
 
 
-def _resample_into(X, w, r, idx, have_idx, U, k, min_spread, out):  # noqa: ANN001 - numba kernel
-    """Resample X (N, 4) into out (N, 4) (must not alias X), optionally with the paper's diversity step.
+def _resample_into(X, w, r, idx, have_idx, U, k, min_spread, out, V, vout):  # noqa: ANN001 - numba kernel
+    """Resample X (N, 4) into out (N, 4) (must not alias X), optionally with the paper's diversity step, and
+    V (N, 2) into vout (N, 2) (must not alias V; V of shape (0, 2): nothing) by the same indices.
 
     w (N,) normalised weights; r (1,) systematic offset or (N,) stratified draws, turned into indices
     idx (N,) by the merge of :mod:`~fusetrack.filters.resampling` — unless have_idx (idx given, from
     another scheme). U (N, 2) uniforms in [0, 1) for the diversity step, or (0, 2) for none: then every
     particle keeps its resampled v, φ and gets the position lo + (hi − lo)·U, lo/hi = μ ∓ kσ with μ, σ the
     per-axis mean and (population) standard deviation of the resampled positions, σ floored at
-    min_spread [m] — what ``rng.uniform(μ − kσ, μ + kσ)`` computes from the same draws.
+    min_spread [m] — what ``rng.uniform(μ − kσ, μ + kσ)`` computes from the same draws. V is the filter's
+    (v′, φ′) before the last move's noise (the Rao-Blackwellised report): gathered here, in the pass that
+    reads the indices anyway, instead of by a numpy fancy index of a strided view (≈ 13 ns a particle).
     """
     n = X.shape[0]
     if not have_idx:
         _strata_merge(w, r, idx)
+    if V.shape[0] > 0:
+        for i in range(n):
+            j = idx[i]
+            vout[i, 0] = V[j, 0]
+            vout[i, 1] = V[j, 1]
     if U.shape[0] == 0:
         for i in range(n):
             j = idx[i]
