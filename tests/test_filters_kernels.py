@@ -262,6 +262,9 @@ def test_resampling_and_diversity_step_equal_their_numpy_form(scheme: str) -> No
     else:
         idx = residual(w, rng)
     R = Y[idx]
+    # the Rao-Blackwellised report's (v′, φ′), the speeds and headings before the move's noise, follow their
+    # particles (gathered in the resampling kernel)
+    assert np.array_equal(f._vphi, X[idx, 2:])
     k = min(max(0.5 * n / n_eff, math.sqrt(3.0)), 3.0)
     # the box's std kσ/√3 is at least the posterior spread
     mu, sd = R[:, :2].mean(axis=0), np.maximum(R[:, :2].std(axis=0), max(floor * math.sqrt(3.0) / k, 1e-3))

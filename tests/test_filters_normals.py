@@ -7,7 +7,8 @@
 * it reproduces by seed, consumes the documented number of words, and resumes when the words run out;
 * the kernels' ``_sincos`` and ``_small_angle`` against libm's ``sin``, ``cos`` and ``atan2``;
 * the Rao-Blackwellised speed of ``velocity_moments`` against the plain estimate averaged over many draws of the
-  noise it integrates out (the folded normal's mean), and the heading against the same average's direction.
+  noise it integrates out (the folded normal's mean), the mean velocity vector's direction against the same
+  average's, and the reported heading against a grid search for the least speed-weighted squared heading error.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import math
 import numpy as np
 import pytest
 
+from fusetrack.filters import particle
 from fusetrack.filters import particle_kernels as pk
 from fusetrack.filters.particle import standard_normals, velocity_moments
 
@@ -102,7 +104,7 @@ def test_sincos_and_small_angle_equal_libm() -> None:
         assert abs(pk._small_angle(y, x) - math.atan2(y, x)) <= 4.5e-16 * max(1.0, abs(math.atan2(y, x))), (y, x)
 
 
-def test_rao_blackwellised_speed_and_heading_are_the_noise_averaged_estimates() -> None:
+def test_rao_blackwellised_speed_and_heading_are_the_noise_averaged_estimates(monkeypatch) -> None:
     rng = np.random.default_rng(11)
     n = 400
     vphi = np.column_stack([np.abs(rng.normal(0.15, 0.12, n)), rng.normal(0.7, 0.4, n)])  # some slow particles
@@ -111,9 +113,13 @@ def test_rao_blackwellised_speed_and_heading_are_the_noise_averaged_estimates() 
     w /= w.sum()
     sv, sp = 0.063, 0.158  # [m/s], [rad] one 0.1 s step of q = (0.2, 0.5)
     rb, _ = velocity_moments(X, w, vphi, sv)
+    monkeypatch.setattr(particle, "_HEADING_STEPS", 0)  # the heading's starting point: the vector's direction
+    rb_vector, _ = velocity_moments(X, w, vphi, sv)
+    monkeypatch.undo()
     # the plain estimate after drawing the noise (and folding), averaged over many draws of that noise
     draws = 4000
     speeds = np.empty(draws)
+    headings = np.empty(draws)
     vec = np.zeros(2)
     for k in range(draws):
         v = vphi[:, 0] + sv * rng.standard_normal(n)
@@ -121,9 +127,19 @@ def test_rao_blackwellised_speed_and_heading_are_the_noise_averaged_estimates() 
         Y = np.column_stack([X[:, :2], np.abs(v), np.where(v < 0, phi + math.pi, phi)])
         m, _ = velocity_moments(Y, w)
         speeds[k] = m[2]
+        headings[k] = m[3]
         vec += [w @ (Y[:, 2] * np.cos(Y[:, 3])), w @ (Y[:, 2] * np.sin(Y[:, 3]))]
     assert abs(rb[2] - speeds.mean()) < 4.0 * speeds.std() / math.sqrt(draws)
     # [rad] 4 standard errors of the 4000-draw average (≈ 0.16 rad / √N_eff / √4000 ≈ 1.6·10⁻⁴); measured 3·10⁻⁵
-    assert abs(math.remainder(rb[3] - math.atan2(vec[1], vec[0]), 2 * math.pi)) < 6e-4
+    assert abs(math.remainder(rb_vector[3] - math.atan2(vec[1], vec[0]), 2 * math.pi)) < 6e-4
+    # the reported heading: the minimiser of Σ w v′ wrap(φ′ − θ)², against a grid search
+    grid = rb[3] + np.linspace(-0.2, 0.2, 40_001)  # 10⁻⁵ rad apart
+    wv = w * vphi[:, 0]
+    loss = [float(wv @ (np.remainder(vphi[:, 1] - t + math.pi, 2 * math.pi) - math.pi) ** 2) for t in grid]
+    assert abs(grid[int(np.argmin(loss))] - rb[3]) <= 1e-5
+    # it is linear in the noise only to first order (the fold flips a slow particle's heading by π): on this cloud,
+    # 47 % of whose weight is on particles slower than 0.15 m/s (19 % slower than the noise's 0.063 m/s), it is
+    # 0.0047 rad (13 standard errors) from the noise-averaged plain estimate
+    assert abs(rb[3] - headings.mean()) < 0.006
     # without the fold's lift the plain mean of v′ is measurably low here (measured 84 standard errors)
     assert speeds.mean() - float(w @ vphi[:, 0]) > 10.0 * speeds.std() / math.sqrt(draws)

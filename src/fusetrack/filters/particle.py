@@ -32,9 +32,10 @@ Bayes update of a state that did not move.
 **Speed and heading.** Eq. 10 is symmetric: f(x, y, v, φ) = f(x, y, −v, φ + π). Unchecked, a cloud started
 with v ~ N(0, σ²) (a tracker's birth) keeps two mirrored modes and its mean speed mixes +v with −v. Every
 particle is therefore *folded* to v ≥ 0 — v < 0 → (|v|, φ + π), the same motion — at initialisation, in the
-move kernels and after any respreading. :meth:`ParticleFilter.estimate` reports the heading of the weighted
-mean velocity vector Σ w v (cos φ, sin φ) and the weighted mean speed Σ w v (the vector's length would be the
-speed shrunk by the heading spread), see :func:`velocity_moments`.
+move kernels and after any respreading. :meth:`ParticleFilter.estimate` reports the speed-weighted mean heading
+(the minimiser of Σ w v wrap(φ − φ̂)², reached from the direction of the weighted mean velocity vector
+Σ w v (cos φ, sin φ)) and the weighted mean speed Σ w v (the vector's length would be the speed shrunk by the
+heading spread), both Rao-Blackwellised over the last move's fresh noise, see :func:`velocity_moments`.
 
 **Recovery.** Before every move with measurements, :func:`_gate` tests each measurement against the predicted
 cloud (weighted position mean and covariance of f(X′), plus Σ_P): squared Mahalanobis innovation
@@ -88,6 +89,9 @@ _ZIGGURAT: list = [None, None, None]  # the ziggurat's tables (kn, wn, fn), set 
 #: From this many particles on, the weights' exp runs as numpy's vectorised ufunc (≈ 2x faster a
 #: particle than a compiled scalar loop, but ≈ 2 µs of call overhead).
 _NUMPY_EXP_MIN_N = 1024
+#: Fixed-point steps θ ← θ + Σ w v′ wrap(φ′ − θ) / Σ w v′ of the reported heading (:func:`velocity_moments`); each
+#: step is a Newton step of the weighted squared error, so a few reach it to round-off from the vector's direction.
+_HEADING_STEPS = 5
 
 @functools.cache
 def _kernels() -> SimpleNamespace:
@@ -150,8 +154,9 @@ def velocity_moments(
     X: NDArray[np.float64], w: NDArray[np.float64], vphi: NDArray[np.float64] | None = None, speed_std: float = 0.0
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Weighted mean (4,) and covariance (4, 4) of states X (N, 4) (speeds folded to v ≥ 0), weights w (N,)
-    summing to 1: the heading φ̂ is the direction of the weighted mean velocity vector Σ w v (cos φ, sin φ),
-    the speed v̂ the weighted mean speed Σ w v.
+    summing to 1: the heading φ̂ is the speed-weighted mean heading, the minimiser of Σ w v wrap(φ − φ̂)² found
+    from the direction of the weighted mean velocity vector Σ w v (cos φ, sin φ) (a few Newton steps), the speed
+    v̂ the weighted mean speed Σ w v.
 
     On folded particles the mean speed mixes no signs; the mean velocity vector weighs each particle's
     heading by its speed (a slow particle's heading says little about the motion). Its *length* is not
@@ -163,9 +168,11 @@ def velocity_moments(
     speed_std²), ε_φ (:meth:`ParticleFilter.estimate`), which the weights cannot depend on (they depend on the
     position, which moved with v′, φ′): the *Rao-Blackwellised* means, with the noise integrated out instead of
     sampled. The velocity vector's mean is v′ E[cos ε_φ] (cos φ′, sin φ′) (the fold leaves the vector as it is), so
-    the heading is the direction of Σ w v′ (cos φ′, sin φ′); the speed after the fold is |v′ + ε_v|, whose mean is
-    the folded normal's σ√(2/π) exp(−v′²/2σ²) + v′ (1 − 2Φ(−v′/σ)), σ = speed_std [m/s] (v′ itself would drop
-    the fold's lift of slow particles).
+    the vector's direction is that of Σ w v′ (cos φ′, sin φ′), and the speed-weighted mean heading, linear in the
+    noise to first order (E[(v′ + ε_v)(φ′ + ε_φ − θ)] = v′(φ′ − θ); not for a slow particle the fold turns by π),
+    that of the (v′, φ′); the speed after the fold is |v′ + ε_v|, whose mean is the folded normal's
+    σ√(2/π) exp(−v′²/2σ²) + v′ (1 − 2Φ(−v′/σ)), σ = speed_std [m/s] (v′ itself would drop the fold's lift of slow
+    particles).
     """
     V = X[:, 2:] if vphi is None else vphi
     vx = float(w @ (V[:, 0] * np.cos(V[:, 1])))
@@ -180,8 +187,20 @@ def velocity_moments(
         v, sd = V[:, 0], float(speed_std)
         folded = sd * math.sqrt(2.0 / math.pi) * np.exp(-0.5 * (v / sd) ** 2) + v * (1.0 - 2.0 * ndtr(-v / sd))
         mean[2] = float(w @ folded)
-    mean[3] = math.atan2(vy, vx) if vx != 0.0 or vy != 0.0 else math.atan2(float(w @ np.sin(V[:, 1])),
+    heading = math.atan2(vy, vx) if vx != 0.0 or vy != 0.0 else math.atan2(float(w @ np.sin(V[:, 1])),
                                                                            float(w @ np.cos(V[:, 1])))
+    # from the vector's direction to the minimiser of Σ w v′ wrap(φ′ − θ)², the speed-weighted mean heading: the
+    # estimate of least squared heading error (the vector's direction solves Σ w v′ sin(φ′ − θ) = 0, which
+    # discounts the far headings of a skewed cloud, e.g. in a turn)
+    sw = float(w @ V[:, 0])
+    if sw > 0.0 and math.isfinite(heading):
+        wv = (w * V[:, 0]) / sw
+        for _ in range(_HEADING_STEPS):
+            step = float(wv @ wrap_angle(V[:, 1] - heading))
+            heading = math.remainder(heading + step, 2.0 * math.pi)
+            if not abs(step) > 1e-12:
+                break
+    mean[3] = heading
     d = X - mean
     d[:, 3] = wrap_angle(d[:, 3])
     cov = (d * w[:, None]).T @ d
