@@ -52,3 +52,25 @@ def test_model_truth_follows_eq_10_with_the_configured_noise():
 def test_unknown_option_values_are_one_line_errors(option):
     with pytest.raises(ConfigError, match=next(iter(option))):
         evaluate_filters(seed=0, runs=1, duration_s=3.0, **option)
+
+
+def test_fusion_check_says_why_with_the_shoe_geometry_corrections():
+    """``--noise measured`` (corrected) on seed 0, as measured on this branch (docs/filters.md, "Fusion on the
+    measured errors"): FPF@10 fails against CI only; the reason names the residual biases, the shoe geometry the
+    front end uses (not the constant heel offset it no longer uses) and FPF@10's excess over its own N = 200
+    figure (+4.6 %), more than its 0.5 % deficit."""
+    from fusetrack.experiments.filters_eval import fusion_check_lines
+    from fusetrack.experiments.synthetic import CORRECTED_ERRORS
+
+    result = {
+        "mean_error": {"FPF": {"10": 0.015220, "50": 0.014697, "200": 0.014556},
+                       "LPF": {"10": 0.015553, "50": 0.014772, "200": 0.014608}, "EKF": 0.014335, "CI": 0.015139},
+        "measured_biases": {k: CORRECTED_ERRORS[k] for k in ("laser_bias_r_m", "camera_bias_r_m")},
+        "corrected": True,
+    }
+    text = "\n".join(fusion_check_lines(result))
+    assert [line.split()[-1] for line in text.splitlines() if line.strip().startswith("N=")] == ["FAIL", "PASS",
+                                                                                               "PASS"]
+    assert "camera's range bias -1.6 cm against the laser's -0.7 cm" in text
+    assert "shoe geometry at the walking direction" in text and "heel offset" not in text
+    assert "at N=10 the FPF is +4.6 % above its own N=200 figure, more than its 0.5 % deficit" in text
