@@ -421,6 +421,13 @@ class VisionFrontEnd:
     def _pair(self, a: ShoeRegion, b: ShoeRegion) -> bool:
         return self.prior.pair_distance(a.bbox, b.bbox) <= self.config.shoes.max_feet_apart_m
 
+    def _both(self, region: ShoeRegion) -> bool:
+        """One region holding both shoes: wider and fuller than one shoe can be at its contact (``ShoeConfig``)."""
+        sc = self.config.shoes
+        env = self.prior.envelope(*self.prior.contact_pixel(region.bbox))
+        return bool(env.area > 0 and region.bbox[2] >= sc.merged_min_width * env.width
+                    and region.area >= sc.merged_min_fill * env.area)
+
     # ------------------------------------------------------------------ per image
     def frame(self, image: object) -> ColourFrame:
         """The :class:`~fusetrack.vision.colour.ColourFrame` of ``image`` (Image, CompressedImage, (H, W, 3) uint8
@@ -440,7 +447,8 @@ class VisionFrontEnd:
     def detect(self, image: object) -> ShoeDetection | None:
         """The target's shoes in ``image`` (Image, CompressedImage, (H, W, 3) uint8 BGR or its :meth:`frame`), or
         None."""
-        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair)
+        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair,
+                            self._both)
 
     def push(
         self,
@@ -465,7 +473,7 @@ class VisionFrontEnd:
         stamp = _stamp_of(image, stamp_ns)
         det = self.detect(image)
         self.last = det
-        if det is None or (cfg.require_two_shoes and len(det.regions) < 2):
+        if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):
             return []
         direction = None  # the walking direction in base_link [rad]
         if cfg.shoe_yaw_from == "walking_direction" and laser_pose_world is not None:

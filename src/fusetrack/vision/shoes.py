@@ -72,6 +72,13 @@ class ShoeConfig(BaseModel):
     shoe_height_m: float = Field(0.12, gt=0)
     min_shoe_fill: float = Field(0.02, ge=0, lt=1)
     max_feet_apart_m: float = Field(1.0, gt=0)
+    # One kept region at least this wide and this full, as shares of the envelope's width and area, is both shoes
+    # touching in the image (split at its emptiest column, both contacts used): one shoe of the simulator's size
+    # (0.27 x 0.10 m, EU 42) in the 0.32 x 0.13 m envelope is at most ~0.84 of its width; measured on seeds 0-3 of
+    # both scenarios, single regions holding both shoes (78): width 0.76-1.46, area 0.37-0.95 of the envelope
+    # (5th-95th percentile); holding one shoe (99): width 0.14-0.83, area 0.03-0.42 [-].
+    merged_min_width: float = Field(0.85, gt=0)
+    merged_min_fill: float = Field(0.45, gt=0)
 
 
 @dataclass(frozen=True)
@@ -112,6 +119,8 @@ class ShoeDetection:
     histogram: NDArray[np.float64]
     candidates: tuple[ShoeRegion, ...] = ()
     confidence: float = 1.0
+    #: One region holding both shoes (the caller's ``both`` test), split in two: T¹ and T² are on different feet.
+    merged: bool = False
 
     @property
     def midpoint(self) -> NDArray[np.float64]:
@@ -316,12 +325,15 @@ def detect_shoes(
     config: ShoeConfig | None = None,
     accept: Callable[[ShoeRegion], bool] | None = None,
     pair: Callable[[ShoeRegion, ShoeRegion], bool] | None = None,
+    both: Callable[[ShoeRegion], bool] | None = None,
 ) -> ShoeDetection | None:
     """The target's shoes in a BGR image (H, W, 3) uint8, or None when no candidate is kept.
 
     ``reference`` (m, m) the target's H-S histogram; ``accept`` an optional extra test per region (see
     :func:`find_candidates`); ``pair`` an optional test of two kept regions being one person's two shoes (the
     front end's: their floor contacts close enough); without it the two largest kept regions are the shoes.
+    ``both`` an optional test of a single kept region holding both shoes (the front end's: wider and fuller than
+    one shoe can be at its contact); it sets :attr:`ShoeDetection.merged`.
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
@@ -333,11 +345,13 @@ def detect_shoes(
     per_region = [occupied_cells(r, c, cfg.min_cell_fill) for r in kept]
     if any(len(x) == 0 for x in per_region):  # a thin region with no cell filled enough: use any pixel
         per_region = [occupied_cells(r, c, 1e-9) for r in kept]
+    merged = False
     if len(kept) == 2:
         shoes = per_region
     else:
         split = _split_columns(per_region[0])
         shoes = list(split) if split is not None else [per_region[0], per_region[0]]
+        merged = split is not None and both is not None and bool(both(kept[0]))
     contacts = [contact_cells(s) for s in shoes]
     t = sorted((lowest_point(k, c) for k in contacts), key=lambda p: p[0])
     all_cells = _unique_cells(np.vstack(per_region))
@@ -355,4 +369,5 @@ def detect_shoes(
         histogram=hist,
         confidence=confidence,
         candidates=tuple(candidates),
+        merged=merged,
     )
