@@ -421,6 +421,14 @@ class VisionFrontEnd:
     def _pair(self, a: ShoeRegion, b: ShoeRegion) -> bool:
         return self.prior.pair_distance(a.bbox, b.bbox) <= self.config.shoes.max_feet_apart_m
 
+    def _shoe_box(self, region: ShoeRegion) -> tuple[int, int, int, int]:
+        """The image box (u0, v0, width, height) [px] a shoe at the region's floor contact fills: the region's columns,
+        from its bottom up the envelope's height (cut at the image top)."""
+        u0, v0, w, h = region.bbox
+        env = self.prior.envelope(*self.prior.contact_pixel(region.bbox))
+        top = max(0, min(v0, v0 + h - int(math.ceil(env.height)))) if env.height > 0 else v0
+        return u0, top, w, v0 + h - top
+
     def _both(self, region: ShoeRegion) -> bool:
         """One region holding both shoes: wider and fuller than one shoe can be at its contact (``ShoeConfig``)."""
         sc = self.config.shoes
@@ -448,7 +456,7 @@ class VisionFrontEnd:
         """The target's shoes in ``image`` (Image, CompressedImage, (H, W, 3) uint8 BGR or its :meth:`frame`), or
         None."""
         return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair,
-                            self._both)
+                            self._both, self._shoe_box)
 
     def push(
         self,

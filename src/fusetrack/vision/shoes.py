@@ -79,6 +79,18 @@ class ShoeConfig(BaseModel):
     # (5th-95th percentile); holding one shoe (99): width 0.14-0.83, area 0.03-0.42 [-].
     merged_min_width: float = Field(0.85, gt=0)
     merged_min_fill: float = Field(0.45, gt=0)
+    # Local background (below min_confidence): when the image as a whole has the shoe's colours elsewhere (a white
+    # wall, a black mat), the region is found with the reference alone (backproject_threshold) and judged by its own
+    # surroundings: a shoe stands on floor, so of the band of local_margin (× the region's larger side) beside and
+    # below its box at most local_max_share may have the reference's colours. 1: off (no detection below
+    # min_confidence) [-].
+    local_max_share: float = Field(0.15, gt=0, le=1)
+    local_margin: float = Field(0.25, gt=0)
+    # Whole shoe: a region farther than max_colour_distance from the part of the reference the image shows is often
+    # one part of the shoe (the gum sole; its off-white upper is the walls' colour here and not shown): it is kept
+    # when the pixels of the reference's colours (backproject_threshold) in the box a shoe at its contact fills (the
+    # caller's ``shoe_box``) are within max_colour_distance of the whole reference. False: off.
+    whole_shoe: bool = True
 
 
 @dataclass(frozen=True)
@@ -158,6 +170,7 @@ def _find(
     reference: ArrayLike,
     cfg: ShoeConfig,
     accept: Callable[[ShoeRegion], bool] | None,
+    shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
 ) -> tuple[list[ShoeRegion], NDArray[np.float64], float]:
     """:func:`find_candidates`, plus the reference part the image can show (sum 1) and its colour confidence."""
     import cv2
@@ -166,12 +179,19 @@ def _find(
     reference = check_reference(reference)
     value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
     table, level, confidence = likelihood_table(frame, reference, cfg)
+    local = confidence < cfg.min_confidence and cfg.local_max_share < 1.0
+    if local:
+        # the colours are not distinctive in the image as a whole: the reference alone, and each region's own
+        # surroundings (_local_share) as its background
+        table, level = reference / reference.max(), cfg.backproject_threshold
     # Regions are compared with the part of the reference this image can show as shoe (its colours with a
     # posterior ≥ the level): a white upper against a white wall is not seen, its sole is.
     seen = np.where(table >= level, reference, 0.0)
     target = seen if seen.sum() > 0 else reference
     distance_to_target = bhattacharyya_to(target)
     binary = _clean(frame.at_least(table, level - 1e-6), cfg.morph_kernel_px)
+    whole: NDArray[np.uint8] | None = None  # pixels of the reference's colours, for the whole-shoe test
+    distance_to_whole = bhattacharyya_to(reference)
     # Regions: the outer contours of the binary map (8-connected; cv2.findContours is ~10x faster than labelling
     # every pixel), each filled and cut back to the binary (holes stay holes); the largest max_candidates of
     # min_area_px or more (a textured floor can give hundreds of specks; each candidate costs a histogram).
@@ -193,12 +213,39 @@ def _find(
         hist = frame.histogram(value, sub, (u0, v0, w, h))
         dist = distance_to_target(hist)
         region = ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist)
-        kept = dist < cfg.max_colour_distance and (accept is None or bool(accept(region)))
+        near = dist < cfg.max_colour_distance
+        if not near and cfg.whole_shoe and shoe_box is not None:
+            box = shoe_box(region)
+            if box[2] > 0 and box[3] > 0:
+                if whole is None:
+                    whole = frame.at_least(reference / reference.max(), cfg.backproject_threshold - 1e-6)
+                b0, b1, bw, bh = box
+                near = distance_to_whole(frame.histogram(value, whole[b1 : b1 + bh, b0 : b0 + bw], box)) \
+                    < cfg.max_colour_distance
+        kept = near and (accept is None or bool(accept(region)))
+        if kept and local:
+            kept = _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
         out.append(ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept))
         if len(out) == cfg.max_candidates:
             break
     out.sort(key=lambda r: -r.area)
     return out, target / target.sum(), confidence
+
+
+def _local_share(binary: NDArray[np.uint8], bbox: tuple[int, int, int, int], margin: float) -> float:
+    """The share [0, 1] of shoe-coloured pixels of ``binary`` (H, W) in the band beside and below ``bbox`` (u0, v0,
+    width, height) [px], ``margin`` × its larger side wide (at least 2 px), cut at the image border; 1 when the band
+    is empty. Above the box are the leg and the shoe's own top, not floor: not counted."""
+    u0, v0, w, h = bbox
+    m = max(2, int(round(margin * max(w, h))))
+    hgt, wid = binary.shape
+    a0, a1, b1 = max(0, u0 - m), min(wid, u0 + w + m), min(hgt, v0 + h + m)
+    band = binary[v0:b1, a0:a1]
+    total = band.size - w * h
+    if total <= 0:
+        return 1.0
+    inside = int(np.count_nonzero(band)) - int(np.count_nonzero(binary[v0 : v0 + h, u0 : u0 + w]))
+    return inside / total
 
 
 def colour_frame(image: ArrayLike | ColourFrame, bins: int) -> ColourFrame:
@@ -326,6 +373,7 @@ def detect_shoes(
     accept: Callable[[ShoeRegion], bool] | None = None,
     pair: Callable[[ShoeRegion, ShoeRegion], bool] | None = None,
     both: Callable[[ShoeRegion], bool] | None = None,
+    shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
 ) -> ShoeDetection | None:
     """The target's shoes in a BGR image (H, W, 3) uint8, or None when no candidate is kept.
 
@@ -333,13 +381,14 @@ def detect_shoes(
     :func:`find_candidates`); ``pair`` an optional test of two kept regions being one person's two shoes (the
     front end's: their floor contacts close enough); without it the two largest kept regions are the shoes.
     ``both`` an optional test of a single kept region holding both shoes (the front end's: wider and fuller than
-    one shoe can be at its contact); it sets :attr:`ShoeDetection.merged`.
+    one shoe can be at its contact); it sets :attr:`ShoeDetection.merged`. ``shoe_box`` an optional map of a
+    region to the image box (u0, v0, width, height) [px] a shoe at its floor contact fills (``ShoeConfig.whole_shoe``).
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
-    candidates, seen, confidence = _find(image, reference, cfg, accept)
+    candidates, seen, confidence = _find(image, reference, cfg, accept, shoe_box)
     kept = _choose([r for r in candidates if r.kept], pair)
-    if not kept or confidence < cfg.min_confidence:
+    if not kept or (confidence < cfg.min_confidence and cfg.local_max_share >= 1.0):
         return None
     c = cfg.cell_px
     per_region = [occupied_cells(r, c, cfg.min_cell_fill) for r in kept]
