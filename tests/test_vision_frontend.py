@@ -232,7 +232,9 @@ def test_one_shoe_region_gives_no_detection_at_the_image_edge() -> None:
     person (measured here: median 0.18 m off in 16 frames, the Fig. 8 run's largest peak); such frames give no
     Z_C (VisionConfig.require_two_shoes). The 13 Z_C given, from two regions, are 0.106 m off on average and
     0.149 m at most (a shoe partly hidden at the edge, its lowest point not its heel): the bounds are 1.2× those,
-    below the one-region frames' errors that came through before."""
+    below the one-region frames' errors that came through before. One region wider and fuller than one shoe is
+    both feet touching (``ShoeDetection.merged``; here at 41.2 s, its box covers both true shoes' boxes): split,
+    it gives Z_C, scored with the others."""
     from fusetrack.experiments.fused_tracking import shoe_reference as given_reference
 
     reader = SimulationReader("two-rooms", seed=0, duration_s=46.0)
@@ -246,7 +248,7 @@ def test_one_shoe_region_gives_no_detection_at_the_image_edge() -> None:
         laser = Pose2D.from_array(reader.run.motion.pose_at(t)[0]).compose(laser_mount_pose2d(cfg))
         truth = laser.inverse().transform_points(target.truth(np.array([t]))[0, None, :2])[0]
         dets = fe.push(reader.image_at(float(t), rng))
-        if fe.last is not None and len(fe.last.regions) == 1:
+        if fe.last is not None and len(fe.last.regions) == 1 and not fe.last.merged:
             assert dets == []
             r, phi = fe._midpoint_z(fe.last.t1[None], fe.last.t2[None])[0]
             one_region_off.append(math.hypot(r * math.cos(phi) - truth[0], r * math.sin(phi) - truth[1]))
