@@ -86,6 +86,10 @@ class ShoeConfig(BaseModel):
     # min_confidence) [-].
     local_max_share: float = Field(0.15, gt=0, le=1)
     local_margin: float = Field(0.25, gt=0)
+    # ... and, found so, a region must fill at least this share of its bounding box: a shoe is a solid blob, the
+    # lines of a carpet's pattern or a cable in the shoe's colour are not (seeds 0-3: the target's regions found
+    # this way fill 0.44 or more of their box (1st percentile), a quarter of the others less than 0.45) [-].
+    local_min_fill: float = Field(0.4, ge=0, le=1)
     # Whole shoe: a region farther than max_colour_distance from the part of the reference the image shows is often
     # one part of the shoe (the gum sole; its off-white upper is the walls' colour here and not shown): it is kept
     # when the pixels of the reference's colours (backproject_threshold) in the box a shoe at its contact fills (the
@@ -224,7 +228,8 @@ def _find(
                     < cfg.max_colour_distance
         kept = near and (accept is None or bool(accept(region)))
         if kept and local:
-            kept = _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
+            kept = area >= cfg.local_min_fill * w * h and \
+                _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
         out.append(ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept))
         if len(out) == cfg.max_candidates:
             break
