@@ -194,7 +194,7 @@ def _find(
     target = seen if seen.sum() > 0 else reference
     distance_to_target = bhattacharyya_to(target)
     binary = _clean(frame.at_least(table, level - 1e-6), cfg.morph_kernel_px)
-    whole: NDArray[np.uint8] | None = None  # pixels of the reference's colours, for the whole-shoe test
+    whole: Callable[[int, int, int, int], NDArray[np.float32]] | None = None  # for the whole-shoe test
     distance_to_whole = bhattacharyya_to(reference)
     # Regions: the outer contours of the binary map (8-connected; cv2.findContours is ~10x faster than labelling
     # every pixel), each filled and cut back to the binary (holes stay holes); the largest max_candidates of
@@ -221,11 +221,11 @@ def _find(
         if not near and cfg.whole_shoe and shoe_box is not None:
             box = shoe_box(region)
             if box[2] > 0 and box[3] > 0:
-                if whole is None:
-                    whole = frame.at_least(reference / reference.max(), cfg.backproject_threshold - 1e-6)
+                if whole is None:  # the reference's back-projection, computed for the boxes asked only
+                    whole = frame.projector(reference)
                 b0, b1, bw, bh = box
-                near = distance_to_whole(frame.histogram(value, whole[b1 : b1 + bh, b0 : b0 + bw], box)) \
-                    < cfg.max_colour_distance
+                mask = (whole(b1, b1 + bh, b0, b0 + bw) >= cfg.backproject_threshold - 1e-6).view(np.uint8)
+                near = distance_to_whole(frame.histogram(value, mask, box)) < cfg.max_colour_distance
         kept = near and (accept is None or bool(accept(region)))
         if kept and local:
             kept = area >= cfg.local_min_fill * w * h and \
