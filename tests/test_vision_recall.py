@@ -134,6 +134,9 @@ def test_a_shoe_seen_by_its_sole_is_kept_when_the_whole_shoe_matches(camera):
     fe = _front_end(camera, ref)
     dets = fe.push(img)
     assert fe.last is not None and len(fe.last.regions) == 2
-    assert all(r.colour_distance >= ShoeConfig().max_colour_distance for r in fe.last.regions)
-    assert len(dets) == 1 and _z_error(dets[0], 0.5 * (1.6 + 1.9) - 0.5 * SHOE[0], 0.0) < 0.15
+    gate = ShoeConfig().max_colour_distance
+    assert all(r.colour_distance >= gate and r.whole_distance < gate for r in fe.last.regions)
+    # the detection's D_B (what the tracker's colour gate reads) is the distance that kept the regions
+    assert len(dets) == 1 and dets[0].colour_distance < gate
+    assert _z_error(dets[0], 0.5 * (1.6 + 1.9) - 0.5 * SHOE[0], 0.0) < 0.15
     assert _front_end(camera, ref, whole_shoe=False).push(img) == []

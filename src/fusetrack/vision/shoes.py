@@ -110,6 +110,9 @@ class ShoeRegion:
     histogram: NDArray[np.float64]
     colour_distance: float
     kept: bool = False
+    #: D_B of the whole shoe's box to the whole reference (``ShoeConfig.whole_shoe``), when it was asked for (the
+    #: region over the gate on ``colour_distance``); None otherwise.
+    whole_distance: float | None = None
 
 
 @dataclass(frozen=True)
@@ -121,9 +124,10 @@ class ShoeDetection:
     ``contact_points`` (K, 2) [px] (u, v) cell centres, the lowest occupied cell of each column of each
     shoe; ``t1``, ``t2`` (2,) [px] the lowest contact point of each shoe (``t1`` the one with smaller u);
     ``colour_distance`` D_B of the pooled kept pixels to the reference (its part this image can show as shoe,
-    :func:`likelihood_table`) [-]; ``histogram`` their histogram (the reference's shape); ``candidates`` every
-    candidate region considered (kept or not); ``confidence`` the image's colour confidence [0, 1]
-    (:func:`fusetrack.vision.colour.colour_confidence`; 1 without the background model).
+    :func:`likelihood_table`) [-] — when a region was kept by the whole-shoe test, the kept regions' own distances
+    (:attr:`ShoeRegion.whole_distance` for those) weighted by area; ``histogram`` their histogram (the reference's
+    shape); ``candidates`` every candidate region considered (kept or not); ``confidence`` the image's colour
+    confidence [0, 1] (:func:`fusetrack.vision.colour.colour_confidence`; 1 without the background model).
     """
 
     regions: tuple[ShoeRegion, ...]
@@ -218,6 +222,7 @@ def _find(
         dist = distance_to_target(hist)
         region = ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist)
         near = dist < cfg.max_colour_distance
+        whole_dist: float | None = None
         if not near and cfg.whole_shoe and shoe_box is not None:
             box = shoe_box(region)
             if box[2] > 0 and box[3] > 0:
@@ -225,12 +230,13 @@ def _find(
                     whole = frame.projector(reference)
                 b0, b1, bw, bh = box
                 mask = (whole(b1, b1 + bh, b0, b0 + bw) >= cfg.backproject_threshold - 1e-6).view(np.uint8)
-                near = distance_to_whole(frame.histogram(value, mask, box)) < cfg.max_colour_distance
+                whole_dist = distance_to_whole(frame.histogram(value, mask, box))
+                near = whole_dist < cfg.max_colour_distance
         kept = near and (accept is None or bool(accept(region)))
         if kept and local:
             kept = area >= cfg.local_min_fill * w * h and \
                 _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
-        out.append(ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept))
+        out.append(ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
         if len(out) == cfg.max_candidates:
             break
     out.sort(key=lambda r: -r.area)
@@ -413,13 +419,19 @@ def detect_shoes(
     # Pooled histogram of the kept pixels (each region's histogram weighted by its area).
     areas = np.array([r.area for r in kept], np.float64)
     hist = sum(a * r.histogram for a, r in zip(areas, kept, strict=True)) / areas.sum()
+    distance = bhattacharyya(hist, seen)
+    if any(r.whole_distance is not None for r in kept):
+        # a region kept by the whole-shoe test: the distance that kept each region, area-weighted (the pooled
+        # pixels are one part of the shoe, far from the shown part of the reference by construction)
+        distance = float(sum(a * (r.colour_distance if r.whole_distance is None else r.whole_distance)
+                             for a, r in zip(areas, kept, strict=True)) / areas.sum())
     return ShoeDetection(
         regions=tuple(kept),
         cells=all_cells,
         contact_points=_cell_centres(all_contacts, c),
         t1=t[0],
         t2=t[-1],
-        colour_distance=bhattacharyya(hist, seen),
+        colour_distance=distance,
         histogram=hist,
         confidence=confidence,
         candidates=tuple(candidates),
