@@ -72,6 +72,29 @@ class ShoeConfig(BaseModel):
     shoe_height_m: float = Field(0.12, gt=0)
     min_shoe_fill: float = Field(0.02, ge=0, lt=1)
     max_feet_apart_m: float = Field(1.0, gt=0)
+    # One kept region at least this wide and this full, as shares of the envelope's width and area, is both shoes
+    # touching in the image (split at its emptiest column, both contacts used): one shoe of the simulator's size
+    # (0.27 x 0.10 m, EU 42) in the 0.32 x 0.13 m envelope is at most ~0.84 of its width; measured on seeds 0-3 of
+    # both scenarios, single regions holding both shoes (78): width 0.76-1.46, area 0.37-0.95 of the envelope
+    # (5th-95th percentile); holding one shoe (99): width 0.14-0.83, area 0.03-0.42 [-].
+    merged_min_width: float = Field(0.85, gt=0)
+    merged_min_fill: float = Field(0.45, gt=0)
+    # Local background (below min_confidence): when the image as a whole has the shoe's colours elsewhere (a white
+    # wall, a black mat), the region is found with the reference alone (backproject_threshold) and judged by its own
+    # surroundings: a shoe stands on floor, so of the band of local_margin (× the region's larger side) beside and
+    # below its box at most local_max_share may have the reference's colours. 1: off (no detection below
+    # min_confidence) [-].
+    local_max_share: float = Field(0.15, gt=0, le=1)
+    local_margin: float = Field(0.25, gt=0)
+    # ... and, found so, a region must fill at least this share of its bounding box: a shoe is a solid blob, the
+    # lines of a carpet's pattern or a cable in the shoe's colour are not (seeds 0-3: the target's regions found
+    # this way fill 0.44 or more of their box (1st percentile), a quarter of the others less than 0.45) [-].
+    local_min_fill: float = Field(0.4, ge=0, le=1)
+    # Whole shoe: a region farther than max_colour_distance from the part of the reference the image shows is often
+    # one part of the shoe (the gum sole; its off-white upper is the walls' colour here and not shown): it is kept
+    # when the pixels of the reference's colours (backproject_threshold) in the box a shoe at its contact fills (the
+    # caller's ``shoe_box``) are within max_colour_distance of the whole reference. False: off.
+    whole_shoe: bool = True
 
 
 @dataclass(frozen=True)
@@ -87,6 +110,9 @@ class ShoeRegion:
     histogram: NDArray[np.float64]
     colour_distance: float
     kept: bool = False
+    #: D_B of the whole shoe's box to the whole reference (``ShoeConfig.whole_shoe``), when it was asked for (the
+    #: region over the gate on ``colour_distance``); None otherwise.
+    whole_distance: float | None = None
 
 
 @dataclass(frozen=True)
@@ -98,9 +124,10 @@ class ShoeDetection:
     ``contact_points`` (K, 2) [px] (u, v) cell centres, the lowest occupied cell of each column of each
     shoe; ``t1``, ``t2`` (2,) [px] the lowest contact point of each shoe (``t1`` the one with smaller u);
     ``colour_distance`` D_B of the pooled kept pixels to the reference (its part this image can show as shoe,
-    :func:`likelihood_table`) [-]; ``histogram`` their histogram (the reference's shape); ``candidates`` every
-    candidate region considered (kept or not); ``confidence`` the image's colour confidence [0, 1]
-    (:func:`fusetrack.vision.colour.colour_confidence`; 1 without the background model).
+    :func:`likelihood_table`) [-] — when a region was kept by the whole-shoe test, the kept regions' own distances
+    (:attr:`ShoeRegion.whole_distance` for those) weighted by area; ``histogram`` their histogram (the reference's
+    shape); ``candidates`` every candidate region considered (kept or not); ``confidence`` the image's colour
+    confidence [0, 1] (:func:`fusetrack.vision.colour.colour_confidence`; 1 without the background model).
     """
 
     regions: tuple[ShoeRegion, ...]
@@ -112,6 +139,8 @@ class ShoeDetection:
     histogram: NDArray[np.float64]
     candidates: tuple[ShoeRegion, ...] = ()
     confidence: float = 1.0
+    #: One region holding both shoes (the caller's ``both`` test), split in two: T¹ and T² are on different feet.
+    merged: bool = False
 
     @property
     def midpoint(self) -> NDArray[np.float64]:
@@ -149,6 +178,7 @@ def _find(
     reference: ArrayLike,
     cfg: ShoeConfig,
     accept: Callable[[ShoeRegion], bool] | None,
+    shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
 ) -> tuple[list[ShoeRegion], NDArray[np.float64], float]:
     """:func:`find_candidates`, plus the reference part the image can show (sum 1) and its colour confidence."""
     import cv2
@@ -157,12 +187,19 @@ def _find(
     reference = check_reference(reference)
     value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
     table, level, confidence = likelihood_table(frame, reference, cfg)
+    local = confidence < cfg.min_confidence and cfg.local_max_share < 1.0
+    if local:
+        # the colours are not distinctive in the image as a whole: the reference alone, and each region's own
+        # surroundings (_local_share) as its background
+        table, level = reference / reference.max(), cfg.backproject_threshold
     # Regions are compared with the part of the reference this image can show as shoe (its colours with a
     # posterior ≥ the level): a white upper against a white wall is not seen, its sole is.
     seen = np.where(table >= level, reference, 0.0)
     target = seen if seen.sum() > 0 else reference
     distance_to_target = bhattacharyya_to(target)
     binary = _clean(frame.at_least(table, level - 1e-6), cfg.morph_kernel_px)
+    whole: Callable[[int, int, int, int], NDArray[np.float32]] | None = None  # for the whole-shoe test
+    distance_to_whole = bhattacharyya_to(reference)
     # Regions: the outer contours of the binary map (8-connected; cv2.findContours is ~10x faster than labelling
     # every pixel), each filled and cut back to the binary (holes stay holes); the largest max_candidates of
     # min_area_px or more (a textured floor can give hundreds of specks; each candidate costs a histogram).
@@ -184,12 +221,42 @@ def _find(
         hist = frame.histogram(value, sub, (u0, v0, w, h))
         dist = distance_to_target(hist)
         region = ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist)
-        kept = dist < cfg.max_colour_distance and (accept is None or bool(accept(region)))
-        out.append(ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept))
+        near = dist < cfg.max_colour_distance
+        whole_dist: float | None = None
+        if not near and cfg.whole_shoe and shoe_box is not None:
+            box = shoe_box(region)
+            if box[2] > 0 and box[3] > 0:
+                if whole is None:  # the reference's back-projection, computed for the boxes asked only
+                    whole = frame.projector(reference)
+                b0, b1, bw, bh = box
+                mask = (whole(b1, b1 + bh, b0, b0 + bw) >= cfg.backproject_threshold - 1e-6).view(np.uint8)
+                whole_dist = distance_to_whole(frame.histogram(value, mask, box))
+                near = whole_dist < cfg.max_colour_distance
+        kept = near and (accept is None or bool(accept(region)))
+        if kept and local:
+            kept = area >= cfg.local_min_fill * w * h and \
+                _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
+        out.append(ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
         if len(out) == cfg.max_candidates:
             break
     out.sort(key=lambda r: -r.area)
     return out, target / target.sum(), confidence
+
+
+def _local_share(binary: NDArray[np.uint8], bbox: tuple[int, int, int, int], margin: float) -> float:
+    """The share [0, 1] of shoe-coloured pixels of ``binary`` (H, W) in the band beside and below ``bbox`` (u0, v0,
+    width, height) [px], ``margin`` × its larger side wide (at least 2 px), cut at the image border; 1 when the band
+    is empty. Above the box are the leg and the shoe's own top, not floor: not counted."""
+    u0, v0, w, h = bbox
+    m = max(2, int(round(margin * max(w, h))))
+    hgt, wid = binary.shape
+    a0, a1, b1 = max(0, u0 - m), min(wid, u0 + w + m), min(hgt, v0 + h + m)
+    band = binary[v0:b1, a0:a1]
+    total = band.size - w * h
+    if total <= 0:
+        return 1.0
+    inside = int(np.count_nonzero(band)) - int(np.count_nonzero(binary[v0 : v0 + h, u0 : u0 + w]))
+    return inside / total
 
 
 def colour_frame(image: ArrayLike | ColourFrame, bins: int) -> ColourFrame:
@@ -316,28 +383,35 @@ def detect_shoes(
     config: ShoeConfig | None = None,
     accept: Callable[[ShoeRegion], bool] | None = None,
     pair: Callable[[ShoeRegion, ShoeRegion], bool] | None = None,
+    both: Callable[[ShoeRegion], bool] | None = None,
+    shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
 ) -> ShoeDetection | None:
     """The target's shoes in a BGR image (H, W, 3) uint8, or None when no candidate is kept.
 
     ``reference`` (m, m) the target's H-S histogram; ``accept`` an optional extra test per region (see
     :func:`find_candidates`); ``pair`` an optional test of two kept regions being one person's two shoes (the
     front end's: their floor contacts close enough); without it the two largest kept regions are the shoes.
+    ``both`` an optional test of a single kept region holding both shoes (the front end's: wider and fuller than
+    one shoe can be at its contact); it sets :attr:`ShoeDetection.merged`. ``shoe_box`` an optional map of a
+    region to the image box (u0, v0, width, height) [px] a shoe at its floor contact fills (``ShoeConfig.whole_shoe``).
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
-    candidates, seen, confidence = _find(image, reference, cfg, accept)
+    candidates, seen, confidence = _find(image, reference, cfg, accept, shoe_box)
     kept = _choose([r for r in candidates if r.kept], pair)
-    if not kept or confidence < cfg.min_confidence:
+    if not kept or (confidence < cfg.min_confidence and cfg.local_max_share >= 1.0):
         return None
     c = cfg.cell_px
     per_region = [occupied_cells(r, c, cfg.min_cell_fill) for r in kept]
     if any(len(x) == 0 for x in per_region):  # a thin region with no cell filled enough: use any pixel
         per_region = [occupied_cells(r, c, 1e-9) for r in kept]
+    merged = False
     if len(kept) == 2:
         shoes = per_region
     else:
         split = _split_columns(per_region[0])
         shoes = list(split) if split is not None else [per_region[0], per_region[0]]
+        merged = split is not None and both is not None and bool(both(kept[0]))
     contacts = [contact_cells(s) for s in shoes]
     t = sorted((lowest_point(k, c) for k in contacts), key=lambda p: p[0])
     all_cells = _unique_cells(np.vstack(per_region))
@@ -345,14 +419,21 @@ def detect_shoes(
     # Pooled histogram of the kept pixels (each region's histogram weighted by its area).
     areas = np.array([r.area for r in kept], np.float64)
     hist = sum(a * r.histogram for a, r in zip(areas, kept, strict=True)) / areas.sum()
+    distance = bhattacharyya(hist, seen)
+    if any(r.whole_distance is not None for r in kept):
+        # a region kept by the whole-shoe test: the distance that kept each region, area-weighted (the pooled
+        # pixels are one part of the shoe, far from the shown part of the reference by construction)
+        distance = float(sum(a * (r.colour_distance if r.whole_distance is None else r.whole_distance)
+                             for a, r in zip(areas, kept, strict=True)) / areas.sum())
     return ShoeDetection(
         regions=tuple(kept),
         cells=all_cells,
         contact_points=_cell_centres(all_contacts, c),
         t1=t[0],
         t2=t[-1],
-        colour_distance=bhattacharyya(hist, seen),
+        colour_distance=distance,
         histogram=hist,
         confidence=confidence,
         candidates=tuple(candidates),
+        merged=merged,
     )
