@@ -87,8 +87,9 @@ class Detection:
 
     ``measurement``: range-bearing ``[r, φ]`` from the laser pose (camera detections already put into the
     laser frame, SPEC §2); ``colour_distance``: the Bhattacharyya distance in [0, 1] of the detection's shoe
-    histogram to the target's reference, if the vision stage computed it; ``histogram``: the H-S histogram
-    (m, m) of the detected shoes, if any (camera only).
+    histogram to the target's reference, if the vision stage computed it (the vision front end's: to the part of
+    the reference its image can show as shoe; the tracker takes it in place of ``histogram`` against the full
+    reference); ``histogram``: the H-S histogram (m, m) of the detected shoes, if any (camera only).
     """
 
     sensor: str

@@ -435,19 +435,33 @@ class Tracker:
         from fusetrack.filters.models import range_bearing_to_position
         centres, levels = [], []
         for i in cam_idx:
-            d = dets[i]
-            if self.target_reference is not None and d.histogram is not None:
-                level = self._distance(self.target_reference, d.histogram)
-            elif d.colour_distance is not None:
-                level = float(d.colour_distance)
-            else:
+            level = self._target_distance(dets[i])
+            if level is None:
                 continue
+            d = dets[i]
             centres.append(range_bearing_to_position(d.measurement.z, np.eye(2), pose)[0])
             levels.append(level)
         if not centres or min(levels) > self.config.target_match:
             return None
         return make_colour_evidence(np.array(centres), np.array(levels), self.config.colour_background,
                                     self.config.colour_radius_m)
+
+    def _target_distance(self, d: Detection) -> float | None:
+        """A camera detection's D_B [-] to the target's shoes; ``None`` when it carries no colour.
+
+        The front end's own ``colour_distance`` when the detection carries it: the D_B of the shoe pixels it kept to
+        the part of the reference this image can show as shoe (``vision.shoes``: a grey upper against a grey wall is
+        not seen as shoe, its sole is), against the reference the front end was given, which is the tracker's in the
+        pipeline (``--target-shoes FILE`` and ``auto`` both hand the one histogram to both). The detection's
+        histogram against the full reference (the fallback, for a detection with a histogram only) counts the
+        unseen part as a mismatch: on the realistic look's crossing (seeds 0 and 4, grey and white trainers) the
+        target's detections were at a median 0.44 and 0.51 from the full reference, above ``target_match``, so no
+        target was ever chosen, against 0.06 and 0.36 to the shown part (docs/vision.md)."""
+        if d.colour_distance is not None:
+            return float(d.colour_distance)
+        if self.target_reference is not None and d.histogram is not None:
+            return self._distance(self.target_reference, d.histogram)
+        return None
 
     def _distance(self, model: NDArray[np.float64], histogram: NDArray[np.float64]) -> float:
         """``bhattacharyya_distance(model, histogram)``, computed once per step for each pair of arrays (the
@@ -469,11 +483,8 @@ class Tracker:
         if is_target and at_detection is not None:
             return at_detection
         if is_target and self.target_reference is not None:
-            if d.histogram is not None:
-                return self._distance(self.target_reference, d.histogram)
-            if d.colour_distance is not None:
-                return float(d.colour_distance)
-            return float("nan")
+            dist = self._target_distance(d)
+            return float("nan") if dist is None else dist
         if t.colour_model is not None and d.histogram is not None and t.n_colour >= self.config.colour_min_samples:
             return self._distance(t.colour_model, d.histogram)
         return float("nan")
@@ -582,11 +593,7 @@ class Tracker:
         if not self.config.use_colour or d.sensor != CAMERA:
             return
         a = self.config.colour_memory
-        dist = None
-        if self.target_reference is not None and d.histogram is not None:
-            dist = self._distance(self.target_reference, d.histogram)
-        elif d.colour_distance is not None:
-            dist = float(d.colour_distance)
+        dist = self._target_distance(d)  # the front end's D_B to the shown part of the shoes (its doc says why)
         if dist is not None:
             t.target_d = dist if np.isnan(t.target_d) else a * t.target_d + (1 - a) * dist
         if d.histogram is not None:
