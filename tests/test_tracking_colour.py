@@ -69,7 +69,7 @@ def test_realistic_crossing_target_is_chosen_by_its_shoes_and_never_taken_for_b(
     """Realistic look, ``two-rooms-crossing`` seed 0 (grey trainers; B beside A from t ≈ 18 s): rendered frames
     through the vision front end, each person's laser detection at his true position (the laser made perfect, so
     the colour decides which track is the target). Measured: the target's detections at a median D_B 0.44 to the
-    full given reference (above target_match 0.35: with it no target was ever chosen) and 0.06-0.2 to its shown
+    full given reference (above target_match 0.35: with it no target was ever chosen) and 0.09 to its shown
     part. Without it (the histogram against the full reference) no target is chosen in these 30 s."""
     from fusetrack.evaluation.simulated import MATCH_RADIUS_M, given_reference
     from fusetrack.sim.config import SimConfig
