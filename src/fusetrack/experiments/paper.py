@@ -382,7 +382,7 @@ def run_paper_experiment(
     keep_fig8 = f"FPF@{FIG8_PARTICLES}"
     tasks = [
         {"scenario": scenario, "seed": seed + r, "duration_s": duration, "sim_config": sim_config,
-         "members": _members(particles), "keep": (keep_fig8,) if r == 0 else (), "laser_T_camera": laser_T_camera}
+         "members": _members(particles), "keep": (keep_fig8,), "laser_T_camera": laser_T_camera}
         for r in range(n_runs)
     ]
     crossing = {"scenario": "two-rooms-crossing", "seed": CROSSING_SEED, "duration_s": crossing_s,
@@ -398,7 +398,11 @@ def run_paper_experiment(
     fig8 = {"scenario": scenario, "seed": seed, "filter": keep_fig8, "mean_m": through["mean_m"],
             "max_m": through["max_m"], "coverage": fig8_member["coverage"],
             "below_12cm_fraction": through.get("below_fraction"), "throughout": through,
-            "front_end_errors": front_end_errors(fig8_member["series"])}
+            "front_end_errors": front_end_errors(fig8_member["series"]),
+            # the claim on every run of the tables (the figure is the first's): seed → max, mean, share below
+            "per_seed": {str(r["seed"]): {k: d[k] for k in ("max_m", "at_s", "mean_m", "below_fraction", "peak_steps",
+                                                              "causes")}
+                         for r in table_runs for d in [fig8_diagnosis(r["members"][keep_fig8]["series"])]}}
     fig9 = {"scenario": "two-rooms-crossing", "seed": CROSSING_SEED}
     for key, name in (("FPF@100", "with_colour"), ("FPF@100-blind", "colour_blind"), ("LPF@100", "laser_only")):
         m = cross["members"][key]
@@ -530,7 +534,8 @@ def front_end_settings() -> dict:
     legs, vision = LegConfig.model_validate(PAPER_LEG_CONFIG), VisionConfig()
     return {"laser_arc_correction": legs.arc_correction, "leg_radius_m": legs.leg_radius_m,
             "camera_shoe_yaw_from": vision.shoe_yaw_from, "camera_shoe_footprint": vision.shoe_footprint,
-            "camera_heel_offset_m": vision.heel_offset_m, "camera_partial_shoe_length_m": vision.partial_shoe_length_m}
+            "camera_heel_offset_m": vision.heel_offset_m, "camera_partial_shoe_length_m": vision.partial_shoe_length_m,
+            "camera_partial_shoe": vision.partial_shoe}
 
 
 def _front_ends_sentence(fe: dict | None) -> str:

@@ -25,20 +25,29 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from fusetrack.errors import InputError
 from fusetrack.filters.base import CAMERA, ColourEvidence, RangeBearing
-from fusetrack.geometry.se2 import Pose2D, wrap_angle
+from fusetrack.geometry.se2 import Pose2D, rotation_matrix, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import Detection
 from fusetrack.vision.colour import ColourFrame, back_project, check_image
-from fusetrack.vision.projection import check_intrinsics, intersect_floor, project_checked, rays_checked
+from fusetrack.vision.projection import (
+    box_silhouette_areas,
+    check_intrinsics,
+    intersect_floor,
+    project_checked,
+    rays_checked,
+)
 from fusetrack.vision.shoe_prior import ShoePrior
 from fusetrack.vision.shoes import (
     ShoeConfig,
     ShoeDetection,
     ShoeRegion,
     colour_frame,
+    contact_cells,
     detect_shoes,
     likelihood_table,
+    lowest_point,
+    occupied_cells,
 )
 
 #: §5.1 calibration error (mean 1.17 cm laser-vs-vision distance → Rayleigh σ) [m]; as experiments.noise_model.
@@ -73,6 +82,16 @@ class VisionConfig(BaseModel):
     # FPF N = 100): max error 0.153 / 0.215 → 0.113 / 0.150 m on seeds 0-1, held out 0.258 / 0.147 / 0.234 →
     # 0.201 / 0.150 / 0.105 m on seeds 5-7; off by default until the tables are measured with it.
     partial_shoe_length_m: float | None = Field(None, gt=0)
+    # A part-hidden shoe (the near leg covers some of it): its lowest *visible* point is farther from the camera
+    # than the shoe's nearest point, which lies anywhere on the hidden depth s = (1 − f)·d (f its visible share,
+    # d the footprint's depth along the camera's ray at the walking direction: (L − W)|cos β| + W rounded,
+    # L|cos β| + W|sin β| box). "hidden_depth": f from the two regions' areas, each over its expected silhouette
+    # (the shoe box at its own floor point, shoe_height_m high, so distance and heading cancel), the larger taken
+    # as whole; that contact moved s/2 towards the camera and s²/12 added along the ray (a quarter of both for the
+    # midpoint Z_C). Calibration (docs/experiments.md, Fig. 8): NEES per hidden-share bin against the simulator's
+    # truth. "off": none (partial_shoe_length_m, when set, still adds its own variance).
+    partial_shoe: Literal["off", "hidden_depth"] = "hidden_depth"
+    shoe_height_m: float = Field(0.08, gt=0)  # the given shoe's height (EU 42, as length and width) [m]
     # Colour evidence: a person's shoes occupy a floor square of this half side around their position [m],
     # up to this height [m].
     evidence_half_side_m: float = Field(0.18, gt=0)
@@ -280,6 +299,7 @@ class VisionFrontEnd:
         self._camera_forward = axis / max(float(np.hypot(axis[0], axis[1])), 1e-12)
         self.laser_in_base = laser_in_base
         self._base_to_laser = laser_in_base.inverse()
+        self._camera_T_base = base_T_camera_optical.inverse()
         ref = np.asarray(reference_histogram, dtype=np.float64)
         b = self.config.shoes.bins
         if ref.shape not in ((b, b), (b + 1, b)):
@@ -317,8 +337,15 @@ class VisionFrontEnd:
         contact point moved to its leg axis: with ``direction`` [rad] (the walking direction in base_link, the
         shoes' yaw) by the shoe geometry (:func:`shoe_contact_to_axis`), without it ``heel_offset_m`` along its
         ray (:func:`heel_to_axis`)."""
+        p = self._axis_points(np.vstack([t1, t2]), direction)
+        p1, p2 = p[: len(t1)], p[len(t1) :]
+        q = self._base_to_laser.transform_points(0.5 * (p1 + p2))
+        return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])])
+
+    def _axis_points(self, t: NDArray[np.float64], direction: float | None = None) -> NDArray[np.float64]:
+        """The leg axis (k, 2) [m] in base_link of each of k shoes from its contact point T (k, 2) [px]: as
+        :meth:`_midpoint_z` (``direction`` the walking direction in base_link [rad], or None)."""
         cfg = self.config
-        t = np.vstack([t1, t2])
         if direction is None:
             p = self.floor_points_base(t)[:, :2]  # one undistortion for both
             cam = self.base_T_camera.translation[:2]  # the camera's floor position in base_link [m]
@@ -337,9 +364,7 @@ class VisionFrontEnd:
             else:
                 p = p + shoe_contact_to_axis(yaw, forward, band, cfg.shoe_length_m, cfg.shoe_width_m,
                                              cfg.shoe_forward_m)
-        p1, p2 = p[: len(t1)], p[len(t1) :]
-        q = self._base_to_laser.transform_points(0.5 * (p1 + p2))
-        return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])])
+        return p
 
     def measurement_covariance(
         self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
@@ -375,6 +400,76 @@ class VisionFrontEnd:
         cov[0, 0] += cfg.calibration_std_m**2
         cov[1, 1] += (cfg.calibration_std_m / max(r, 1e-6)) ** 2 + cfg.shape_bearing_std_rad**2
         return z_all[0], cov
+
+    def hidden_shares(self, det: ShoeDetection, direction: float | None = None) -> tuple[
+            NDArray[np.float64], NDArray[np.float64]]:
+        """Each kept region's hidden share (2,) [0, 1] and its shoe's leg axis (2, 2) [m] in base_link, for a
+        detection with two regions (``direction`` the walking direction in base_link [rad], or None).
+
+        A region's area over the silhouette the given shoe (``shoe_length_m`` × ``shoe_width_m`` ×
+        ``shoe_height_m``) would have standing at that region's own leg axis, heading along ``direction`` (None:
+        along the camera's ray, walking away), is its visible share up to one factor common to both (what
+        the threshold, the opening and the cells leave of a shoe's silhouette): over the larger of the two, taken
+        as the whole shoe, it is the share of the other one that shows. The contact point T of each region is
+        its own lowest cell row's middle (:func:`fusetrack.vision.shoes.lowest_point`)."""
+        cfg = self.config
+        sc = cfg.shoes
+        t = []
+        for r in det.regions:
+            cells = occupied_cells(r, sc.cell_px, sc.min_cell_fill)
+            if len(cells) == 0:
+                cells = occupied_cells(r, sc.cell_px, 1e-9)
+            t.append(lowest_point(contact_cells(cells), sc.cell_px))
+        axes = self._axis_points(np.array(t), direction)
+        cam = np.asarray(self.base_T_camera.translation[:2], dtype=np.float64)
+        if direction is None:
+            yaw = np.arctan2(axes[:, 1] - cam[1], axes[:, 0] - cam[0])
+        else:
+            yaw = np.full(len(axes), direction)
+        centres = axes + cfg.shoe_forward_m * np.column_stack([np.cos(yaw), np.sin(yaw)])
+        expected = box_silhouette_areas(centres, yaw, (cfg.shoe_length_m, cfg.shoe_width_m, cfg.shoe_height_m),
+                                        self._camera_T_base, self.K, self.D)
+        areas = np.array([r.area for r in det.regions], dtype=np.float64)
+        rel = areas / np.where(expected > 0, expected, np.nan)
+        if not np.all(np.isfinite(rel)) or rel.max() <= 0:
+            return np.zeros(len(areas)), axes
+        return np.clip(1.0 - rel / rel.max(), 0.0, 1.0), axes
+
+    def _partial_shoe(self, det: ShoeDetection, z: NDArray[np.float64], cov: NDArray[np.float64],
+                      direction: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Z_C (2,) and its covariance (2, 2) corrected for a part-hidden shoe (``VisionConfig.partial_shoe``):
+        each shoe's contact lies anywhere on its hidden depth s nearer the camera (uniform), so the midpoint moves
+        s/4 towards the camera along that shoe's ray and gains s²/48 of variance along it (floor plane, then
+        through the range-bearing Jacobian at the corrected point)."""
+        cfg = self.config
+        hidden, axes = self.hidden_shares(det, direction)
+        if not np.any(hidden > 0):
+            return z, cov
+        cam = np.asarray(self.base_T_camera.translation[:2], dtype=np.float64)
+        shift, extra = np.zeros(2), np.zeros((2, 2))
+        for h, axis in zip(hidden, axes, strict=True):
+            ray = axis - cam
+            n = math.hypot(ray[0], ray[1])
+            if h <= 0 or n < 1e-9:
+                continue
+            ray = ray / n
+            beta = 0.0 if direction is None else direction - math.atan2(ray[1], ray[0])
+            cb, sb = abs(math.cos(beta)), abs(math.sin(beta))
+            if cfg.shoe_footprint == "rounded":
+                depth = (cfg.shoe_length_m - cfg.shoe_width_m) * cb + cfg.shoe_width_m
+            else:
+                depth = cfg.shoe_length_m * cb + cfg.shoe_width_m * sb
+            s = h * depth  # the hidden depth [m]
+            shift -= 0.25 * s * ray
+            extra += (s * s / 48.0) * np.outer(ray, ray)
+        rot = rotation_matrix(self._base_to_laser.theta)  # base_link → laser, for vectors
+        r, phi = float(z[0]), float(z[1])
+        xy = np.array([r * math.cos(phi), r * math.sin(phi)]) + rot @ shift
+        r2, phi2 = math.hypot(xy[0], xy[1]), math.atan2(xy[1], xy[0])
+        if r2 < 1e-6:
+            return z, cov
+        jac = np.array([[math.cos(phi2), math.sin(phi2)], [-math.sin(phi2) / r2, math.cos(phi2) / r2]])
+        return np.array([r2, phi2]), cov + jac @ rot @ extra @ rot.T @ jac.T
 
     def object_height(self, region: ShoeRegion) -> float:
         """Height [m] above the floor of ``region`` 's top, at the floor distance of its bottom (its contact).
@@ -478,6 +573,8 @@ class VisionFrontEnd:
         z, cov = self._z_and_covariance(det.t1, det.t2, direction)
         if not np.all(np.isfinite(z)) or not (cfg.min_range_m <= z[0] <= cfg.max_range_m):
             return []
+        if cfg.partial_shoe == "hidden_depth" and len(det.regions) == 2:
+            z, cov = self._partial_shoe(det, z, cov, direction)
         if cfg.partial_shoe_length_m is not None and len(det.regions) == 2:
             areas = np.array([r.area for r in det.regions], dtype=np.float64)
             hidden = 1.0 - areas.min() / max(areas.max(), 1.0)  # the smaller shoe's hidden share [-]

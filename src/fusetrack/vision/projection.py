@@ -283,3 +283,33 @@ def floor_pixel(
     y = -fwd * np.sin(gamma_c) + h_c * np.cos(gamma_c)
     x = -left
     return k[0, 2] + k[0, 0] * x / z, k[1, 2] + k[1, 1] * y / z
+
+
+def box_silhouette_areas(
+    centres: ArrayLike, yaws: ArrayLike, size_m: tuple[float, float, float], cam_T_floor: Transform3D,
+    K: NDArray[np.float64], dist: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Image area [px²] of the silhouette of N boxes standing on the floor z = 0: ``centres`` (N, 2) [m] the
+    footprints' centres in the floor frame of ``cam_T_floor`` (floor frame → optical frame, z up), ``yaws`` (N,)
+    [rad] their long axes' headings there, ``size_m`` (length, width, height) [m]; ``K``, ``dist`` checked
+    (:func:`check_intrinsics`). The convex hull of the 8 projected corners (a box seen from outside is convex;
+    the lens distortion bends its edges by far less than a pixel over a shoe). NaN for a box with a corner at or
+    behind the camera. Not clipped to the image: the area the box would have on an unbounded sensor."""
+    import cv2
+
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    psi = np.asarray(yaws, dtype=np.float64).reshape(-1)
+    length, width, height = size_m
+    e = np.column_stack([np.cos(psi), np.sin(psi)])
+    n = np.column_stack([-e[:, 1], e[:, 0]])
+    sa = np.array([-0.5, 0.5, 0.5, -0.5] * 2) * length
+    sb = np.array([-0.5, -0.5, 0.5, 0.5] * 2) * width
+    xy = c[:, None, :] + sa[None, :, None] * e[:, None, :] + sb[None, :, None] * n[:, None, :]  # (N, 8, 2)
+    z = np.broadcast_to(np.repeat([0.0, height], 4)[None, :, None], (len(c), 8, 1))
+    pts = np.concatenate([xy, z], axis=2).reshape(-1, 3) @ cam_T_floor.rotation.T + cam_T_floor.translation
+    uv = project_checked(pts, K, dist).reshape(len(c), 8, 2)
+    out = np.full(len(c), np.nan)
+    for k in range(len(c)):
+        if np.all(np.isfinite(uv[k])):
+            out[k] = float(cv2.contourArea(cv2.convexHull(uv[k].astype(np.float32))))
+    return out
