@@ -666,6 +666,17 @@ def fig8_explained(f8: dict) -> list[str]:
     lines += ["", f"Max error {_fmt(th['max_m'])} m at t = {th['at_s']} s; without the {th['unseen_steps']} steps "
               f"where neither sensor detected the person for 0.5 s: {_fmt(th['max_seen_m'])} m. The largest peaks: "
               f"{peaks or 'none'}.", ""]
+    per_seed = f8.get("per_seed") or {}
+    if per_seed:
+        held = [k for k, d in per_seed.items() if d.get("below_fraction") == 1.0]
+        lines += [f"The same claim on every run of the tables ({f8['filter']}, each run's own trackers): it holds on "
+                  f"{len(held)} of {len(per_seed)} ({', '.join(held) or 'none'}).", "",
+                  "| seed | max [m] | at [s] | mean [m] | below 12 cm | steps ≥ 12 cm |",
+                  "|---|---:|---:|---:|---:|---:|"]
+        for k, d in per_seed.items():
+            lines.append(f"| {k} | {_fmt(d['max_m'])} | {d['at_s']} | {_fmt(d['mean_m'])} | "
+                         f"{100 * (d['below_fraction'] or 0):.1f} % | {d['peak_steps']} |")
+        lines.append("")
     return lines
 
 

@@ -80,7 +80,8 @@ class VisionConfig(BaseModel):
     # other's, a uniform error of std (1 - f)·L/√12 in the floor plane, added to Z_C's covariance (half of it:
     # Z_C is the midpoint). L, the shoe's length [m] (EU 42); None: off. Measured (docs/experiments.md, Fig. 8,
     # FPF N = 100): max error 0.153 / 0.215 → 0.113 / 0.150 m on seeds 0-1, held out 0.258 / 0.147 / 0.234 →
-    # 0.201 / 0.150 / 0.105 m on seeds 5-7; off by default until the tables are measured with it.
+    # 0.201 / 0.150 / 0.105 m on seeds 5-7. Off: partial_shoe below is the calibrated form of this (per shoe, along
+    # the ray, with the mean), and both at once would count the hidden length twice.
     partial_shoe_length_m: float | None = Field(None, gt=0)
     # A part-hidden shoe (the near leg covers some of it): its lowest *visible* point is farther from the camera
     # than the shoe's nearest point, which lies anywhere on the hidden depth s = (1 − f)·d (f its visible share,
