@@ -92,6 +92,13 @@ class VisionConfig(BaseModel):
     # midpoint Z_C). Calibration (docs/experiments.md, Fig. 8): NEES per hidden-share bin against the simulator's
     # truth. "off": none (partial_shoe_length_m, when set, still adds its own variance).
     partial_shoe: Literal["off", "hidden_depth"] = "hidden_depth"
+    # Without a walking direction (fewer than walking_min_frames Z_C in the window: the start, or after a gap in the
+    # camera's detections at a turn) Z_C takes the constant heel offset, right only for a shoe pointing away; a shoe
+    # seen side-on has its axis up to forward + (L − W)/2 (15.5 cm) to the side of its lowest point. "spread": add
+    # the second moment about that Z_C of the Z_C of every heading (16, uniform) to its covariance; "off": none.
+    # Measured on the direction-less frames of seeds 0 / 1 (24 / 29): NEES 4.7 / 9.3 → 1.15 / 1.67; off by default
+    # (the tables were not measured with it; docs/experiments.md, Fig. 8).
+    unknown_yaw: Literal["off", "spread"] = "off"
     shoe_height_m: float = Field(0.08, gt=0)  # the given shoe's height (EU 42, as length and width) [m]
     # Colour evidence: a person's shoes occupy a floor square of this half side around their position [m],
     # up to this height [m].
@@ -402,6 +409,16 @@ class VisionFrontEnd:
         cov[1, 1] += (cfg.calibration_std_m / max(r, 1e-6)) ** 2 + cfg.shape_bearing_std_rad**2
         return z_all[0], cov
 
+    def unknown_yaw_covariance(self, t1: NDArray[np.float64], t2: NDArray[np.float64],
+                               z: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The second moment (2, 2) [m², rad²] about ``z`` (2,) (Z_C with the constant heel offset) of the Z_C the
+        contact points T¹, T² (2,) [px] give for 16 shoe headings, evenly spread (``VisionConfig.unknown_yaw``):
+        what not knowing which way the shoes point adds to Z_C's covariance (both shoes one heading)."""
+        yaws = np.linspace(-math.pi, math.pi, 16, endpoint=False)
+        d = np.array([self._midpoint_z(t1[None], t2[None], float(y))[0] for y in yaws]) - np.asarray(z)[None, :]
+        d[:, 1] = wrap_angle(d[:, 1])
+        return d.T @ d / len(d)
+
     def hidden_shares(self, det: ShoeDetection, direction: float | None = None) -> tuple[
             NDArray[np.float64], NDArray[np.float64]]:
         """Each kept region's hidden share (2,) [0, 1] and its shoe's leg axis (2, 2) [m] in base_link, for a
@@ -574,6 +591,8 @@ class VisionFrontEnd:
         z, cov = self._z_and_covariance(det.t1, det.t2, direction)
         if not np.all(np.isfinite(z)) or not (cfg.min_range_m <= z[0] <= cfg.max_range_m):
             return []
+        if direction is None and cfg.unknown_yaw == "spread":
+            cov = cov + self.unknown_yaw_covariance(det.t1, det.t2, z)
         if cfg.partial_shoe == "hidden_depth" and len(det.regions) == 2:
             z, cov = self._partial_shoe(det, z, cov, direction)
         if cfg.partial_shoe_length_m is not None and len(det.regions) == 2:
