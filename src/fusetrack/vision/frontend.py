@@ -96,8 +96,8 @@ class VisionConfig(BaseModel):
     # camera's detections at a turn) Z_C takes the constant heel offset, right only for a shoe pointing away; a shoe
     # seen side-on has its axis up to forward + (L − W)/2 (15.5 cm) to the side of its lowest point. "spread": add
     # the second moment about that Z_C of the Z_C of every heading (16, uniform) to its covariance; "off": none.
-    # Measured on the direction-less frames of seeds 0 / 1 (24 / 29): NEES 4.7 / 9.3 → 1.15 / 1.67; off by default
-    # (the tables were not measured with it; docs/experiments.md, Fig. 8).
+    # Measured on the direction-less frames of seeds 0 / 1 (24 / 29): NEES 4.7 / 9.3 → 1.15 / 1.67; Fig. 8 on seeds
+    # 0-9 mixed (steps ≥ 12 cm 14 → 9, the claim on 5 of 10 either way): off (docs/experiments.md, Fig. 8).
     unknown_yaw: Literal["off", "spread"] = "off"
     shoe_height_m: float = Field(0.08, gt=0)  # the given shoe's height (EU 42, as length and width) [m]
     # Colour evidence: a person's shoes occupy a floor square of this half side around their position [m],
