@@ -572,7 +572,8 @@ class VisionFrontEnd:
         ``walking_direction_world`` [rad]: the walking direction in that frame, from a caller that knows it (a
         tracker's heading), used instead of the front end's own. The stamp is the image's (or ``stamp_ns``).
         Nothing is returned when no shoe is found, only one shoe region is kept (``require_two_shoes``), or T¹, T²
-        do not meet the floor.
+        do not meet the floor. With ``partial_shoe="hidden_depth"`` (the default) a part-hidden shoe moves Z_C and
+        widens its covariance (:meth:`_partial_shoe`).
         """
         cfg = self.config
         stamp = _stamp_of(image, stamp_ns)
