@@ -100,6 +100,9 @@ def test_sigterm_stops_the_worker_processes_at_once(tmp_path: Path) -> None:
     sent = time.monotonic()
     _, err = proc.communicate(timeout=120)
     took = time.monotonic() - sent
-    assert proc.returncode == 130, err
+    # 130 (the CLI's own exit), or death by SIGINT, which a shell also reports as 130: CPython re-raises SIGINT at
+    # exit when the KeyboardInterrupt passed out of code run by exec() on its way (dataclasses and numba build
+    # functions that way), even though the CLI caught it (Python/pythonrun.c, run_eval_code_obj)
+    assert proc.returncode in (130, -signal.SIGINT), err
     assert took < 10.0, f"took {took:.1f} s to stop"  # measured 0.4 s
     assert not [w for w in workers if Path(f"/proc/{w}").exists()]

@@ -245,7 +245,10 @@ def test_sigterm_stops_cleanly_and_keeps_what_was_done(tmp_path: Path) -> None:
         time.sleep(0.1)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    # 130 (the CLI's own exit), or death by SIGINT, which a shell also reports as 130: CPython re-raises SIGINT at
+    # exit when the KeyboardInterrupt passed out of code run by exec() on its way (dataclasses and numba build
+    # functions that way), even though the CLI caught it (Python/pythonrun.c, run_eval_code_obj)
+    assert proc.returncode in (130, -signal.SIGINT), err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] and 0 < summary["scans"] < 2999
     assert "interrupted (SIGTERM)" in err
@@ -276,5 +279,8 @@ def test_sigterm_removes_the_unzipped_temporary_bag(tmp_path: Path, shared_data:
     time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    # 130 (the CLI's own exit), or death by SIGINT, which a shell also reports as 130: CPython re-raises SIGINT at
+    # exit when the KeyboardInterrupt passed out of code run by exec() on its way (dataclasses and numba build
+    # functions that way), even though the CLI caught it (Python/pythonrun.c, run_eval_code_obj)
+    assert proc.returncode in (130, -signal.SIGINT), err
     assert not list(tmp_path.glob("fusetrack-bag-*"))
