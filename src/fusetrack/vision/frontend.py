@@ -43,11 +43,8 @@ from fusetrack.vision.shoes import (
     ShoeDetection,
     ShoeRegion,
     colour_frame,
-    contact_cells,
     detect_shoes,
     likelihood_table,
-    lowest_point,
-    occupied_cells,
 )
 
 #: §5.1 calibration error (mean 1.17 cm laser-vs-vision distance → Rayleigh σ) [m]; as experiments.noise_model.
@@ -429,16 +426,12 @@ class VisionFrontEnd:
         along the camera's ray, walking away), is its visible share up to one factor common to both (what
         the threshold, the opening and the cells leave of a shoe's silhouette): over the larger of the two, taken
         as the whole shoe, it is the share of the other one that shows. The contact point T of each region is
-        its own lowest cell row's middle (:func:`fusetrack.vision.shoes.lowest_point`)."""
+        its own lowest cell row's middle, as the detector found it for Z_C (:attr:`ShoeDetection.region_points`)."""
         cfg = self.config
-        sc = cfg.shoes
-        t = []
-        for r in det.regions:
-            cells = occupied_cells(r, sc.cell_px, sc.min_cell_fill)
-            if len(cells) == 0:
-                cells = occupied_cells(r, sc.cell_px, 1e-9)
-            t.append(lowest_point(contact_cells(cells), sc.cell_px))
-        axes = self._axis_points(np.array(t), direction)
+        t = det.region_points
+        if t is None:  # not two regions (one region, or halves of one): no share to compare
+            return np.zeros(len(det.regions)), self._axis_points(np.array([det.t1, det.t2]), direction)
+        axes = self._axis_points(t, direction)
         cam = np.asarray(self.base_T_camera.translation[:2], dtype=np.float64)
         if direction is None:
             yaw = np.arctan2(axes[:, 1] - cam[1], axes[:, 0] - cam[0])

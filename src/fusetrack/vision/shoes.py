@@ -141,6 +141,9 @@ class ShoeDetection:
     confidence: float = 1.0
     #: One region holding both shoes (the caller's ``both`` test), split in two: T¹ and T² are on different feet.
     merged: bool = False
+    #: (k, 2) [px] each region's own lowest contact point, in ``regions``' order (for two regions: T¹ and T²,
+    #: unsorted; for one region its halves' points are T¹, T²); None when not computed.
+    region_points: NDArray[np.float64] | None = None
 
     @property
     def midpoint(self) -> NDArray[np.float64]:
@@ -413,7 +416,8 @@ def detect_shoes(
         shoes = list(split) if split is not None else [per_region[0], per_region[0]]
         merged = split is not None and both is not None and bool(both(kept[0]))
     contacts = [contact_cells(s) for s in shoes]
-    t = sorted((lowest_point(k, c) for k in contacts), key=lambda p: p[0])
+    points = [lowest_point(k, c) for k in contacts]
+    t = sorted(points, key=lambda p: p[0])
     all_cells = _unique_cells(np.vstack(per_region))
     all_contacts = _unique_cells(np.vstack(contacts))
     # Pooled histogram of the kept pixels (each region's histogram weighted by its area).
@@ -436,4 +440,5 @@ def detect_shoes(
         confidence=confidence,
         candidates=tuple(candidates),
         merged=merged,
+        region_points=np.array(points) if len(kept) == 2 else None,
     )
