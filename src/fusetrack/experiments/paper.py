@@ -509,7 +509,7 @@ def map_runs(fn: Any, tasks: list[dict], workers: int, progress: bool) -> list[d
         except BaseException:
             # Ctrl-C or SIGTERM (raised here as KeyboardInterrupt): the executor's own exit would wait for every
             # running run to finish (minutes); stop the workers now instead. The SIGTERM handler reaches only
-            # this process, so the workers are terminated by hand.
+            # this process, so the workers are killed here (_stop_workers).
             _stop_workers(pool)
             raise
         pool.shutdown(wait=True)

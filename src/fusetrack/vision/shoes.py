@@ -141,8 +141,8 @@ class ShoeDetection:
     confidence: float = 1.0
     #: One region holding both shoes (the caller's ``both`` test), split in two: T¹ and T² are on different feet.
     merged: bool = False
-    #: (k, 2) [px] each region's own lowest contact point, in ``regions``' order (for two regions: T¹ and T²,
-    #: unsorted; for one region its halves' points are T¹, T²); None when not computed.
+    #: (2, 2) [px] each of two kept regions' own lowest contact point, in ``regions``' order (T¹ and T², unsorted);
+    #: None for one kept region.
     region_points: NDArray[np.float64] | None = None
 
     @property
