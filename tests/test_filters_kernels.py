@@ -263,8 +263,8 @@ def test_resampling_and_diversity_step_equal_their_numpy_form(scheme: str) -> No
         idx = residual(w, rng)
     R = Y[idx]
     # the Rao-Blackwellised report's (v′, φ′), the speeds and headings before the move's noise, follow their
-    # particles (gathered in the resampling kernel)
-    assert np.array_equal(f._vphi, X[idx, 2:])
+    # particles (the same indices, gathered when the report asks for them)
+    assert np.array_equal(f._vphi_rows(), X[idx, 2:])
     k = min(max(0.5 * n / n_eff, math.sqrt(3.0)), 3.0)
     # the box's std kσ/√3 is at least the posterior spread
     mu, sd = R[:, :2].mean(axis=0), np.maximum(R[:, :2].std(axis=0), max(floor * math.sqrt(3.0) / k, 1e-3))
@@ -272,3 +272,60 @@ def test_resampling_and_diversity_step_equal_their_numpy_form(scheme: str) -> No
     assert np.abs(f.particles - R).max() < 1e-12
     assert np.all(f.log_weights == -math.log(n))
     assert f.rng.bit_generator.state == rng.bit_generator.state
+
+
+@pytest.mark.parametrize("n", [300, 500])
+def test_report_vphi_follows_two_resamplings_without_a_move(n: int) -> None:
+    """The (v′, φ′) of the report are gathered only when estimate() asks (``_vphi_rows``): after a resampling,
+    and a second one at the same stamp (dt = 0, no move in between, so the indices are overwritten) they are
+    the pre-move rows taken by both index sets in turn, as numpy's fancy indexing of the reference gives them."""
+    config = FilterConfig(resampling="systematic", diversity="none")
+    f = _filter("bootstrap", n, config)
+    X, lw, rng = f.particles.copy(), f.log_weights.copy(), _clone_rng(f)
+    meas, pose = _measurements()[:1], np.array([POSE.x, POSE.y, POSE.theta])
+    prep = models.prepare_measurements(meas, config, None)
+    f.predict(round(DT * 1e9))
+    f.update(meas, POSE)
+    fix = [PositionMeasurement("fix", [-2.1, -0.1], np.eye(2) * 0.01**2)]  # a 1 cm fix, the same stamp
+    f.update(fix, POSE)  # reweighted in place (dt = 0) and resampled again
+    assert f.n_resampled == 2
+    Y = _folded(_sample_motion(X, config.process_variances(DT), rng))
+    w = np.exp(_normalised(lw + models.measurement_log_likelihood(prep, Y, pose)))
+    idx1 = _reference_indices(w, (rng.random() + np.arange(n)) / n)
+    prep2 = models.prepare_measurements(fix, config, None)
+    w2 = np.exp(_normalised(np.full(n, -math.log(n)) + models.measurement_log_likelihood(prep2, Y[idx1], pose)))
+    idx2 = _reference_indices(w2, (rng.random() + np.arange(n)) / n)
+    assert np.abs(f.particles - Y[idx1][idx2]).max() < 1e-12  # the motion's last bits, as above
+    assert np.array_equal(f._vphi_rows(), X[idx1, 2:][idx2])  # copies of the start's rows: exact
+    assert f.rng.bit_generator.state == rng.bit_generator.state
+
+
+def test_fused_kernels_equal_the_kernels_they_fuse() -> None:
+    """``fpf_predict`` = ``motion_offsets`` + ``gate``, ``colour_normalise`` = ``colour_top`` + ``normalise``: the
+    same numbers to the last bit (one dispatch a step less), the non-finite case included."""
+    kern = _filter("optimal", 10, FilterConfig())._kern
+    rng = np.random.default_rng(5)
+    n = 257
+    X = np.column_stack([rng.normal(-2.0, 0.3, n), rng.normal(-0.15, 0.3, n), rng.normal(0.4, 0.2, n),
+                         rng.uniform(-math.pi, math.pi, n)])
+    w = rng.random(n)
+    w /= w.sum()
+    prep = models.prepare_measurements(_measurements(), FilterConfig(), None)
+    args = (prep.kinds, prep.z, prep.R)
+    fxy, dxy, fxy2, dxy2 = (np.empty((2, n)) for _ in range(4))
+    got = kern.fpf_predict(X, DT, POSE.x, POSE.y, fxy, dxy, w, 1e-3, 2e-3, *args, POSE.theta)
+    kern.motion_offsets(X, DT, POSE.x, POSE.y, fxy2, dxy2)
+    want = kern.gate(fxy2[0], fxy2[1], w, 1e-3, 2e-3, 1e-3, 2e-3, *args, POSE.x, POSE.y, POSE.theta)
+    assert got == want and np.array_equal(fxy, fxy2) and np.array_equal(dxy, dxy2)
+    d = _colour(X[:, :2])
+    for logw0 in (rng.normal(-5.0, 3.0, n), np.full(n, -np.inf)):
+        a, b = logw0.copy(), logw0.copy()
+        wa, wb = np.empty(n), np.empty(n)
+        top, bad, n_eff = kern.colour_normalise(a, d, 0.2, 0.1, wa)
+        top2, bad2 = kern.colour_top(b, d, 0.2, 0.1)
+        assert (top, bad) == (top2, bad2) and bad == 1
+        if np.isfinite(top2):
+            assert n_eff == kern.normalise(b, wb, top2, 0.0)
+            assert np.array_equal(a, b) and np.array_equal(wa, wb)
+        else:
+            assert math.isnan(n_eff) and np.array_equal(a, b)

@@ -211,8 +211,10 @@ def prepare_measurements(measurements, config, sensors: tuple[str, ...] | None) 
     than on numpy scalars.
     """
     kinds: list[int] = []
-    zs: list[list[float]] = []
-    Rs: list[list[list[float]]] = []
+    # z and R as flat lists of floats, reshaped at the end: numpy builds an array from a flat list of floats
+    # several times faster than from nested lists (≈ 1 against 3-5 µs, once per update and filter)
+    zs: list[float] = []
+    Rs: list[float] = []
     names: list[str] = []
     warnings: list[str] = []
     for m in measurements:
@@ -252,16 +254,18 @@ def prepare_measurements(measurements, config, sensors: tuple[str, ...] | None) 
             )
             cl = repaired.tolist()
         kinds.append(kind)
-        zs.append(zl)
-        Rs.append(cl)
+        zs += zl
+        Rs += cl[0]
+        Rs += cl[1]
         names.append(m.sensor)
     if not names:
         return PreparedMeasurements(
             np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2, 2)), (), warnings
         )
+    m = len(names)
     return PreparedMeasurements(
-        np.array(kinds, dtype=np.int64), np.array(zs, dtype=np.float64), np.array(Rs, dtype=np.float64),
-        tuple(names), warnings,
+        np.array(kinds, dtype=np.int64), np.array(zs, dtype=np.float64).reshape(m, 2),
+        np.array(Rs, dtype=np.float64).reshape(m, 2, 2), tuple(names), warnings,
     )
 
 

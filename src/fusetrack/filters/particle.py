@@ -296,6 +296,9 @@ class ParticleFilter(PersonFilter):
         # (N, 2) each particle's (v, φ) before the last move added its fresh noise (None: not known), for the
         # Rao-Blackwellised speed and heading of estimate()
         self._vphi: NDArray[np.float64] | None = None
+        # (N,) int64 rows of _vphi that the resampled particles took, not yet gathered (None: _vphi is current):
+        # the gather waits for estimate(), so a step that nobody reads the report of does not pay for it
+        self._vphi_idx: NDArray[np.int64] | None = None
         self._vphi_speed_std = 0.0  # [m/s] the last move's speed noise, √(q_v² dt)
         self._r = np.empty(self.n if config.resampling == "stratified" else 1)  # resampling uniforms
         self._u = np.empty((self.n, 2))  # the diversity step's uniforms
@@ -317,14 +320,25 @@ class ParticleFilter(PersonFilter):
     def _buffer(self, pool: list[NDArray[np.float64]], width: int) -> NDArray[np.float64]:
         """A work array (N, width) from ``pool`` that is neither :attr:`particles` nor holds the (v′, φ′) of the
         Rao-Blackwellised report (``_vphi`` or the array it is a view of); a new one only when all are busy."""
-        vphi = self._vphi
-        busy = (self.particles, vphi, None if vphi is None else vphi.base)
-        for b in pool:
-            if not any(b is x for x in busy):
+        p, v = self.particles, self._vphi
+        vb = None if v is None else v.base
+        for b in pool:  # identity tests written out: a generator a buffer costs ≈ 0.3 µs a step at small N
+            if b is not p and b is not v and b is not vb:
                 return b
         b = np.empty((self.n, width))
         pool.append(b)
         return b
+
+    def _vphi_rows(self) -> NDArray[np.float64] | None:
+        """Each particle's (v′, φ′) (N, 2) [m/s, rad] before the last move's fresh noise (None: not known), the
+        resampling's pending gather (``_vphi_idx``) done first."""
+        idx = self._vphi_idx
+        if idx is not None:
+            vout = self._buffer(self._pool2, 2)
+            self._kern.gather_rows(self._vphi, idx, vout)
+            self._vphi = vout
+            self._vphi_idx = None
+        return self._vphi
 
     # --- interface ----------------------------------------------------------------------------------------
     def initialize(self, mean: NDArray[np.float64], covariance: NDArray[np.float64], stamp_ns: int) -> None:
@@ -337,6 +351,7 @@ class ParticleFilter(PersonFilter):
         _fold(X)
         self.particles = X
         self._vphi = None
+        self._vphi_idx = None
         self.log_weights = np.full(self.n, -math.log(self.n))
         self._w.fill(1.0 / self.n)
         self._misses = 0
@@ -384,16 +399,16 @@ class ParticleFilter(PersonFilter):
         weigh = m > 0  # add log p(Z | X) at the (new) particles below
         lik_done = False  # log p(Z | X) added, and top its largest log weight, in the move (the BF)
         top = -math.inf
-        sym = False  # R's off-diagonal as models.gaussian_logpdf_2d takes it (the FPF symmetrises it)
+        sym = False  # R's off-diagonal as models.gaussian_logpdf_2d takes it (the FPF's move symmetrises it)
         q0, q1 = self._q2[0] * dt, self._q2[1] * dt  # [m²] Σ_P(dt) of the position
         if dt > 0.0:
             out = self._buffer(self._pool4, 4)
             eps = standard_normals(self.rng, self._eps)  # drawn up front: a recovery below skips the move
             if self.proposal == "optimal" and m > 0:
-                kern.motion_offsets(X, dt, xl, yl, self._fxy, dxy)
-                # the innovation test on f(X′) + Σ_P before the move (the FPF's proposal needs f(X′) anyway)
-                if self._lost(kern.gate(self._fxy[0], self._fxy[1], self._w, q0, q1, q0, q1, prep.kinds, prep.z,
-                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
+                # f(X′) and the innovation test on f(X′) + Σ_P before the move (the FPF's proposal needs f(X′)
+                # anyway), in one call
+                if self._lost(kern.fpf_predict(X, dt, xl, yl, self._fxy, dxy, self._w, q0, q1, prep.kinds, prep.z,
+                                               prep.R, tl), prep, xl, yl, tl, dt):
                     return
                 kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, eps, self._ratio,
                               self._fxy, dxy, out, logw)
@@ -413,6 +428,7 @@ class ParticleFilter(PersonFilter):
             # the (v, φ) before this move's fresh noise, which Z_t cannot have seen (it depends on the position
             # only, and the position moved with the old v, φ): the Rao-Blackwellised speed and heading of estimate()
             self._vphi = X[:, 2:]
+            self._vphi_idx = None
             self._vphi_speed_std = math.sqrt(self._q2[2] * dt)
             X = out
         elif weigh:  # dt = 0: reweight in place
@@ -425,21 +441,27 @@ class ParticleFilter(PersonFilter):
             top = kern.add_loglik(X, dxy, prep.kinds, prep.z, prep.R, tl, sym, logw)
         self.particles = X
         w = self._w
+        n_eff = 0.0
+        normalised = False
         if colour is not None or not (weigh or lik_done):  # the colour term, or the max of the predictive weights
             d = _NO_COLOUR if colour is None else self._colour_distances(colour, X)
-            top, bad = kern.colour_top(logw, d, self._sigma_b, self._cnorm)
+            if self.n < _NUMPY_EXP_MIN_N:  # and the normalisation in the same call (one dispatch less)
+                top, bad, n_eff = kern.colour_normalise(logw, d, self._sigma_b, self._cnorm, w)
+                normalised = True  # unless top is not finite (then n_eff is NaN and the recovery below runs)
+            else:
+                top, bad = kern.colour_top(logw, d, self._sigma_b, self._cnorm)
             if bad:
                 self._warn(f"colour evidence: {bad} non-finite Bhattacharyya distances taken as 1 (no match)")
-        if top > -math.inf and top != math.inf:
+        if not top > -math.inf or top == math.inf:
+            self._recover(prep, np.array([xl, yl, tl]), 0.0, "all particle weights vanished")
+            n_eff = float(self.n)
+        elif not normalised:
             s = 0.0
             if self.n >= _NUMPY_EXP_MIN_N:
                 np.subtract(logw, top, out=w)
                 np.exp(w, out=w)
                 s = float(w.sum())
             n_eff = kern.normalise(logw, w, top, s)
-        else:
-            self._recover(prep, np.array([xl, yl, tl]), 0.0, "all particle weights vanished")
-            n_eff = float(self.n)
         self._n_eff = float(n_eff)
         self._used.update(prep.sensors)
         if n_eff < self.n_threshold:
@@ -509,6 +531,7 @@ class ParticleFilter(PersonFilter):
             X[bad] = X[self.rng.choice(good, bad.sum())] if good.size else 0.0
         self.particles = X
         self._vphi = None
+        self._vphi_idx = None
         self.log_weights[:] = -math.log(self.n)
         self._w.fill(1.0 / self.n)
         self._n_eff = float(self.n)
@@ -524,6 +547,8 @@ class ParticleFilter(PersonFilter):
         resampling uniforms, then the diversity step's (N, 2) uniforms — as ``rng.uniform`` would take them.
         """
         scheme = self.config.resampling
+        if self._vphi_idx is not None:  # a second resampling before the next move: it overwrites the indices
+            self._vphi_rows()
         idx = self._idx
         have_idx = scheme not in ("systematic", "stratified")
         if have_idx:
@@ -546,12 +571,12 @@ class ParticleFilter(PersonFilter):
         # (std kσ/√3) has at least the one-step posterior spread of the proposal (_spread_floor, from the
         # innovation gate), not a zero width; 1 mm below that for round-off only
         floor = max(self._spread_floor * math.sqrt(3.0) / k, _MIN_SPREAD) if paper else _MIN_SPREAD
-        # the (v, φ) before the last move's noise go with their particles (gathered in the same kernel)
-        V = _NO_UNIFORMS if self._vphi is None else self._vphi
-        vout = _NO_UNIFORMS if self._vphi is None else self._buffer(self._pool2, 2)
-        self._kern.resample_into(self.particles, w, self._r, idx, have_idx, u, k, floor, X, V, vout)
+        # the (v, φ) before the last move's noise go with their particles by the same indices, gathered when
+        # estimate() asks for them (_vphi_rows), not here
+        self._kern.resample_into(self.particles, w, self._r, idx, have_idx, u, k, floor, X, _NO_UNIFORMS,
+                                 _NO_UNIFORMS)
         if self._vphi is not None:
-            self._vphi = vout
+            self._vphi_idx = idx
         if self.diversity == "regularised" and self.n > 1:
             mean, cov = weighted_moments(X, np.full(self.n, 1.0 / self.n))
             d = 4
@@ -566,6 +591,7 @@ class ParticleFilter(PersonFilter):
             X[:, 3] = wrap_angle(X[:, 3])
             _fold(X)
             self._vphi = None  # the jitter moved v, φ too
+            self._vphi_idx = None
         self.particles = X
         self.log_weights.fill(-math.log(self.n))
         self._w.fill(1.0 / self.n)
@@ -578,7 +604,7 @@ class ParticleFilter(PersonFilter):
         dt = min(self._pending, self.config.max_gap_s)
         if dt > 0.0:
             X = models.motion(X, dt)
-        mean, cov = velocity_moments(X, w, self._vphi, self._vphi_speed_std)
+        mean, cov = velocity_moments(X, w, self._vphi_rows(), self._vphi_speed_std)
         if dt > 0.0:
             cov = cov + np.diag(self.config.process_variances(dt))
         if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):

@@ -718,6 +718,36 @@ def _normalise(logw, w, top, s):  # noqa: ANN001 - numba kernel
     return 1.0 / s2
 
 
+#: numba's fastmath flags of the move kernels (:func:`compiled`): without "nnan"/"ninf", since the kernels test
+#: for NaN and ±inf
+_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+# compiled forms of kernels that the fused kernels below call, each with the flags it has on its own, so that a
+# fused call computes what the separate calls do
+_colour_top_nb = numba.njit(error_model="numpy")(_colour_top)
+_normalise_nb = numba.njit(error_model="numpy")(_normalise)
+_motion_offsets_nb = numba.njit(error_model="numpy", fastmath=_FAST)(_motion_offsets)
+_gate_nb = numba.njit(error_model="numpy", fastmath=_FAST)(_gate)
+
+
+def _fpf_predict(X, dt, xl, yl, fxy, dxy, w, q0, q1, kinds, zs, Rs, tl):  # noqa: ANN001, ANN202 - numba kernel
+    """:func:`_motion_offsets` then :func:`_gate` on f(X′) plus Σ_P(dt) = diag(q0, q1) [m²] in one call (one
+    dispatch less a step; the same arithmetic): writes fxy, dxy (2, N), returns the gate's (min d², var_x,
+    var_y)."""
+    _motion_offsets_nb(X, dt, xl, yl, fxy, dxy)
+    return _gate_nb(fxy[0], fxy[1], w, q0, q1, q0, q1, kinds, zs, Rs, xl, yl, tl)
+
+
+
+
+def _colour_normalise(logw, d, sigma_b, cnorm, w):  # noqa: ANN001, ANN202 - numba kernel
+    """:func:`_colour_top` then, if the largest log weight is finite, :func:`_normalise` (s = 0) in one call
+    (the same arithmetic): returns (max logw, non-finite d count, N_eff or NaN when the max is not finite)."""
+    top, bad = _colour_top_nb(logw, d, sigma_b, cnorm)
+    if not top > -np.inf or top == np.inf:
+        return top, bad, np.nan
+    return top, bad, _normalise_nb(logw, w, top, 0.0)
+
+
 def _resample_into(X, w, r, idx, have_idx, U, k, min_spread, out, V, vout):  # noqa: ANN001 - numba kernel
     """Resample X (N, 4) into out (N, 4) (must not alias X), optionally with the paper's diversity step, and
     V (N, 2) into vout (N, 2) (must not alias V; V of shape (0, 2): nothing) by the same indices.
@@ -776,6 +806,16 @@ def _resample_into(X, w, r, idx, have_idx, U, k, min_spread, out, V, vout):  # n
         out[i, 1] = loy + wy * U[i, 1]
 
 
+def _gather_rows(V, idx, out):  # noqa: ANN001 - numba kernel
+    """out[i] = V[idx[i]] for V (N, 2) (any strides, e.g. a column view of an (N, 4) array), idx (N,) int64,
+    out (N, 2) (must not alias V): the resampled rows without numpy's fancy index of a strided view (≈ 13 ns a
+    row)."""
+    for i in range(idx.shape[0]):
+        j = idx[i]
+        out[i, 0] = V[j, 0]
+        out[i, 1] = V[j, 1]
+
+
 
 
 @functools.cache
@@ -787,12 +827,14 @@ def compiled() -> SimpleNamespace:
     The normalisation and resampling kernels without fastmath: they reproduce numpy's colour log likelihood, its
     weights and rng.uniform's arithmetic operation for operation.
     """
-    fast = {"fastmath": {"nsz", "arcp", "contract", "afn", "reassoc"}}
+    fast = {"fastmath": _FAST}
     return SimpleNamespace(
         **vars(jit_kernels("the particle filters", fast, motion_offsets=_motion_offsets, fpf_move=_fpf_move,
-                           bf_move=_bf_move, bf_step=_bf_step, gate=_gate)),
+                           bf_move=_bf_move, bf_step=_bf_step, gate=_gate,
+                           fpf_predict=_fpf_predict)),
         gate_test=_gate_test,
         **vars(jit_kernels("the particle filters", fill_normals=_fill_normals, add_loglik=_add_loglik,
-                           colour_top=_colour_top,
-                           normalise=_normalise, resample_into=_resample_into)),
+                           colour_top=_colour_top, colour_normalise=_colour_normalise,
+                           normalise=_normalise, resample_into=_resample_into,
+                           gather_rows=_gather_rows)),
     )
