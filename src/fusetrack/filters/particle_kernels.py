@@ -757,9 +757,9 @@ def _resample_into(X, w, r, idx, have_idx, U, k, min_spread, out, V, vout):  # n
     another scheme). U (N, 2) uniforms in [0, 1) for the diversity step, or (0, 2) for none: then every
     particle keeps its resampled v, φ and gets the position lo + (hi − lo)·U, lo/hi = μ ∓ kσ with μ, σ the
     per-axis mean and (population) standard deviation of the resampled positions, σ floored at
-    min_spread [m] — what ``rng.uniform(μ − kσ, μ + kσ)`` computes from the same draws. V is the filter's
-    (v′, φ′) before the last move's noise (the Rao-Blackwellised report): gathered here, in the pass that
-    reads the indices anyway, instead of by a numpy fancy index of a strided view (≈ 13 ns a particle).
+    min_spread [m] — what ``rng.uniform(μ − kσ, μ + kσ)`` computes from the same draws. V: any (N, 2) rows to
+    take by the same indices in the same pass (the filter passes none: it gathers the report's (v′, φ′) only
+    when an estimate asks for them, :func:`_gather_rows`).
     """
     n = X.shape[0]
     if not have_idx:
