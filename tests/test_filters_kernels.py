@@ -301,22 +301,13 @@ def test_report_vphi_follows_two_resamplings_without_a_move(n: int) -> None:
 
 
 def test_fused_kernels_equal_the_kernels_they_fuse() -> None:
-    """``fpf_predict`` = ``motion_offsets`` + ``gate``, ``colour_normalise`` = ``colour_top`` + ``normalise``: the
-    same numbers to the last bit (one dispatch a step less), the non-finite case included."""
+    """``colour_normalise`` = ``colour_top`` + ``normalise``: the same numbers to the last bit (one dispatch a step
+    less), the non-finite case included."""
     kern = _filter("optimal", 10, FilterConfig())._kern
     rng = np.random.default_rng(5)
     n = 257
     X = np.column_stack([rng.normal(-2.0, 0.3, n), rng.normal(-0.15, 0.3, n), rng.normal(0.4, 0.2, n),
                          rng.uniform(-math.pi, math.pi, n)])
-    w = rng.random(n)
-    w /= w.sum()
-    prep = models.prepare_measurements(_measurements(), FilterConfig(), None)
-    args = (prep.kinds, prep.z, prep.R)
-    fxy, dxy, fxy2, dxy2 = (np.empty((2, n)) for _ in range(4))
-    got = kern.fpf_predict(X, DT, POSE.x, POSE.y, fxy, dxy, w, 1e-3, 2e-3, *args, POSE.theta)
-    kern.motion_offsets(X, DT, POSE.x, POSE.y, fxy2, dxy2)
-    want = kern.gate(fxy2[0], fxy2[1], w, 1e-3, 2e-3, 1e-3, 2e-3, *args, POSE.x, POSE.y, POSE.theta)
-    assert got == want and np.array_equal(fxy, fxy2) and np.array_equal(dxy, dxy2)
     d = _colour(X[:, :2])
     for logw0 in (rng.normal(-5.0, 3.0, n), np.full(n, -np.inf)):
         a, b = logw0.copy(), logw0.copy()

@@ -405,10 +405,10 @@ class ParticleFilter(PersonFilter):
             out = self._buffer(self._pool4, 4)
             eps = standard_normals(self.rng, self._eps)  # drawn up front: a recovery below skips the move
             if self.proposal == "optimal" and m > 0:
-                # f(X′) and the innovation test on f(X′) + Σ_P before the move (the FPF's proposal needs f(X′)
-                # anyway), in one call
-                if self._lost(kern.fpf_predict(X, dt, xl, yl, self._fxy, dxy, self._w, q0, q1, prep.kinds, prep.z,
-                                               prep.R, tl), prep, xl, yl, tl, dt):
+                kern.motion_offsets(X, dt, xl, yl, self._fxy, dxy)
+                # the innovation test on f(X′) + Σ_P before the move (the FPF's proposal needs f(X′) anyway)
+                if self._lost(kern.gate(self._fxy[0], self._fxy[1], self._w, q0, q1, q0, q1, prep.kinds, prep.z,
+                                        prep.R, xl, yl, tl), prep, xl, yl, tl, dt):
                     return
                 kern.fpf_move(X, dt, self._q2, prep.kinds, prep.z, prep.R, xl, yl, tl, eps, self._ratio,
                               self._fxy, dxy, out, logw)

@@ -721,20 +721,11 @@ def _normalise(logw, w, top, s):  # noqa: ANN001 - numba kernel
 #: numba's fastmath flags of the move kernels (:func:`compiled`): without "nnan"/"ninf", since the kernels test
 #: for NaN and ±inf
 _FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
-# compiled forms of kernels that the fused kernels below call, each with the flags it has on its own, so that a
-# fused call computes what the separate calls do
+# compiled forms of kernels that the fused kernel below calls, with the flags they have on their own (no fastmath),
+# so that a fused call computes what the separate calls do. (Fusing kernels compiled with fastmath, the move's,
+# was tried and not kept: depending on numba's compile state the fused form's last bits differed.)
 _colour_top_nb = numba.njit(error_model="numpy")(_colour_top)
 _normalise_nb = numba.njit(error_model="numpy")(_normalise)
-_motion_offsets_nb = numba.njit(error_model="numpy", fastmath=_FAST)(_motion_offsets)
-_gate_nb = numba.njit(error_model="numpy", fastmath=_FAST)(_gate)
-
-
-def _fpf_predict(X, dt, xl, yl, fxy, dxy, w, q0, q1, kinds, zs, Rs, tl):  # noqa: ANN001, ANN202 - numba kernel
-    """:func:`_motion_offsets` then :func:`_gate` on f(X′) plus Σ_P(dt) = diag(q0, q1) [m²] in one call (one
-    dispatch less a step; the same arithmetic): writes fxy, dxy (2, N), returns the gate's (min d², var_x,
-    var_y)."""
-    _motion_offsets_nb(X, dt, xl, yl, fxy, dxy)
-    return _gate_nb(fxy[0], fxy[1], w, q0, q1, q0, q1, kinds, zs, Rs, xl, yl, tl)
 
 
 
@@ -830,8 +821,7 @@ def compiled() -> SimpleNamespace:
     fast = {"fastmath": _FAST}
     return SimpleNamespace(
         **vars(jit_kernels("the particle filters", fast, motion_offsets=_motion_offsets, fpf_move=_fpf_move,
-                           bf_move=_bf_move, bf_step=_bf_step, gate=_gate,
-                           fpf_predict=_fpf_predict)),
+                           bf_move=_bf_move, bf_step=_bf_step, gate=_gate)),
         gate_test=_gate_test,
         **vars(jit_kernels("the particle filters", fill_normals=_fill_normals, add_loglik=_add_loglik,
                            colour_top=_colour_top, colour_normalise=_colour_normalise,
