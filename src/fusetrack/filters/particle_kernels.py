@@ -718,6 +718,27 @@ def _normalise(logw, w, top, s):  # noqa: ANN001 - numba kernel
     return 1.0 / s2
 
 
+#: numba's fastmath flags of the move kernels (:func:`compiled`): without "nnan"/"ninf", since the kernels test
+#: for NaN and ±inf
+_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+# compiled forms of kernels that the fused kernel below calls, with the flags they have on their own (no fastmath),
+# so that a fused call computes what the separate calls do. (Fusing kernels compiled with fastmath, the move's,
+# was tried and not kept: depending on numba's compile state the fused form's last bits differed.)
+_colour_top_nb = numba.njit(error_model="numpy")(_colour_top)
+_normalise_nb = numba.njit(error_model="numpy")(_normalise)
+
+
+
+
+def _colour_normalise(logw, d, sigma_b, cnorm, w):  # noqa: ANN001, ANN202 - numba kernel
+    """:func:`_colour_top` then, if the largest log weight is finite, :func:`_normalise` (s = 0) in one call
+    (the same arithmetic): returns (max logw, non-finite d count, N_eff or NaN when the max is not finite)."""
+    top, bad = _colour_top_nb(logw, d, sigma_b, cnorm)
+    if not top > -np.inf or top == np.inf:
+        return top, bad, np.nan
+    return top, bad, _normalise_nb(logw, w, top, 0.0)
+
+
 def _resample_into(X, w, r, idx, have_idx, U, k, min_spread, out, V, vout):  # noqa: ANN001 - numba kernel
     """Resample X (N, 4) into out (N, 4) (must not alias X), optionally with the paper's diversity step, and
     V (N, 2) into vout (N, 2) (must not alias V; V of shape (0, 2): nothing) by the same indices.
@@ -727,9 +748,9 @@ def _resample_into(X, w, r, idx, have_idx, U, k, min_spread, out, V, vout):  # n
     another scheme). U (N, 2) uniforms in [0, 1) for the diversity step, or (0, 2) for none: then every
     particle keeps its resampled v, φ and gets the position lo + (hi − lo)·U, lo/hi = μ ∓ kσ with μ, σ the
     per-axis mean and (population) standard deviation of the resampled positions, σ floored at
-    min_spread [m] — what ``rng.uniform(μ − kσ, μ + kσ)`` computes from the same draws. V is the filter's
-    (v′, φ′) before the last move's noise (the Rao-Blackwellised report): gathered here, in the pass that
-    reads the indices anyway, instead of by a numpy fancy index of a strided view (≈ 13 ns a particle).
+    min_spread [m] — what ``rng.uniform(μ − kσ, μ + kσ)`` computes from the same draws. V: any (N, 2) rows to
+    take by the same indices in the same pass (the filter passes none: it gathers the report's (v′, φ′) only
+    when an estimate asks for them, :func:`_gather_rows`).
     """
     n = X.shape[0]
     if not have_idx:
@@ -776,6 +797,16 @@ def _resample_into(X, w, r, idx, have_idx, U, k, min_spread, out, V, vout):  # n
         out[i, 1] = loy + wy * U[i, 1]
 
 
+def _gather_rows(V, idx, out):  # noqa: ANN001 - numba kernel
+    """out[i] = V[idx[i]] for V (N, 2) (any strides, e.g. a column view of an (N, 4) array), idx (N,) int64,
+    out (N, 2) (must not alias V): the resampled rows without numpy's fancy index of a strided view (≈ 13 ns a
+    row)."""
+    for i in range(idx.shape[0]):
+        j = idx[i]
+        out[i, 0] = V[j, 0]
+        out[i, 1] = V[j, 1]
+
+
 
 
 @functools.cache
@@ -787,12 +818,13 @@ def compiled() -> SimpleNamespace:
     The normalisation and resampling kernels without fastmath: they reproduce numpy's colour log likelihood, its
     weights and rng.uniform's arithmetic operation for operation.
     """
-    fast = {"fastmath": {"nsz", "arcp", "contract", "afn", "reassoc"}}
+    fast = {"fastmath": _FAST}
     return SimpleNamespace(
         **vars(jit_kernels("the particle filters", fast, motion_offsets=_motion_offsets, fpf_move=_fpf_move,
                            bf_move=_bf_move, bf_step=_bf_step, gate=_gate)),
         gate_test=_gate_test,
         **vars(jit_kernels("the particle filters", fill_normals=_fill_normals, add_loglik=_add_loglik,
-                           colour_top=_colour_top,
-                           normalise=_normalise, resample_into=_resample_into)),
+                           colour_top=_colour_top, colour_normalise=_colour_normalise,
+                           normalise=_normalise, resample_into=_resample_into,
+                           gather_rows=_gather_rows)),
     )
