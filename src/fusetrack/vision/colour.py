@@ -348,6 +348,8 @@ class ColourFrame:
         self._achromatic: NDArray[np.uint8] | None = None
         self._codes: NDArray[np.uint8] | None = None
         self._image_hist: dict[bool, NDArray[np.float64]] = {}
+        #: per-frame results of the detector's colour model (vision.shoes.likelihood_table), by reference and setting
+        self._likelihood: dict[tuple, tuple[NDArray[np.float64], float, float]] = {}
         #: (H, W) uint8 H-S codes ``(h·m + s)·VALUE_BINS`` (V bin 0); None on the fallback (more than 8 bins)
         self.hs_codes: NDArray[np.uint8] | None = None
         if self.bins * self.bins * VALUE_BINS <= 256:

@@ -37,7 +37,7 @@ from fusetrack.vision.projection import (
     project_checked,
     rays_checked,
 )
-from fusetrack.vision.shoe_prior import ShoePrior
+from fusetrack.vision.shoe_prior import Envelope, ShoePrior
 from fusetrack.vision.shoes import (
     ShoeConfig,
     ShoeDetection,
@@ -321,6 +321,7 @@ class VisionFrontEnd:
         #: The walking direction [rad] in base_link the last Z_C was corrected with (None: heel_offset_m).
         self.last_direction: float | None = None
         self._prior: ShoePrior | None = None  # the shape prior's tables (vision.shoe_prior), made on first use
+        self._envelopes: dict[tuple[int, int, int, int], Envelope] = {}  # this image's, by bbox (_envelope)
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -342,10 +343,16 @@ class VisionFrontEnd:
         contact point moved to its leg axis: with ``direction`` [rad] (the walking direction in base_link, the
         shoes' yaw) by the shoe geometry (:func:`shoe_contact_to_axis`), without it ``heel_offset_m`` along its
         ray (:func:`heel_to_axis`)."""
+        return self._midpoint_z_axes(t1, t2, direction)[0]
+
+    def _midpoint_z_axes(
+        self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`_midpoint_z` (k, 2), and the leg axes (k, 2) [m] in base_link of T¹ and of T² it was made from."""
         p = self._axis_points(np.vstack([t1, t2]), direction)
         p1, p2 = p[: len(t1)], p[len(t1) :]
         q = self._base_to_laser.transform_points(0.5 * (p1 + p2))
-        return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])])
+        return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])]), p1, p2
 
     def _axis_points(self, t: NDArray[np.float64], direction: float | None = None) -> NDArray[np.float64]:
         """The leg axis (k, 2) [m] in base_link of each of k shoes from its contact point T (k, 2) [px]: as
@@ -389,13 +396,19 @@ class VisionFrontEnd:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Z_C (2,) and its :meth:`measurement_covariance` (2, 2), from one projection of the pair and its
         eight perturbations."""
+        return self._z_covariance_axes(t1, t2, direction)[:2]
+
+    def _z_covariance_axes(
+        self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`_z_and_covariance`, and the leg axes (2, 2) [m] in base_link of T¹ and T² (rows) of its Z_C."""
         cfg = self.config
         h = 0.5
         # the unperturbed pair first, then ± h on u1, v1, u2, v2 (one projection)
         steps = np.zeros((9, 4))
         steps[1::2, [0, 1, 2, 3]] = np.diag([h, h, h, h])
         steps[2::2, [0, 1, 2, 3]] = np.diag([-h, -h, -h, -h])
-        z_all = self._midpoint_z(t1 + steps[:, :2], t2 + steps[:, 2:], direction)
+        z_all, a1, a2 = self._midpoint_z_axes(t1 + steps[:, :2], t2 + steps[:, 2:], direction)
         r, z = float(z_all[0, 0]), z_all[1:]
         dz = z[0::2] - z[1::2]  # (4, 2): +h minus −h per perturbed coordinate
         dz[:, 1] = wrap_angle(dz[:, 1])
@@ -404,7 +417,7 @@ class VisionFrontEnd:
         cov = q2 * jac @ jac.T
         cov[0, 0] += cfg.calibration_std_m**2
         cov[1, 1] += (cfg.calibration_std_m / max(r, 1e-6)) ** 2 + cfg.shape_bearing_std_rad**2
-        return z_all[0], cov
+        return z_all[0], cov, np.vstack([a1[0], a2[0]])
 
     def unknown_yaw_covariance(self, t1: NDArray[np.float64], t2: NDArray[np.float64],
                                z: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -416,8 +429,8 @@ class VisionFrontEnd:
         d[:, 1] = wrap_angle(d[:, 1])
         return d.T @ d / len(d)
 
-    def hidden_shares(self, det: ShoeDetection, direction: float | None = None) -> tuple[
-            NDArray[np.float64], NDArray[np.float64]]:
+    def hidden_shares(self, det: ShoeDetection, direction: float | None = None,
+                      t_axes: NDArray[np.float64] | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Each kept region's hidden share (2,) [0, 1] and its shoe's leg axis (2, 2) [m] in base_link, for a
         detection with two regions (``direction`` the walking direction in base_link [rad], or None).
 
@@ -426,12 +439,20 @@ class VisionFrontEnd:
         along the camera's ray, walking away), is its visible share up to one factor common to both (what
         the threshold, the opening and the cells leave of a shoe's silhouette): over the larger of the two, taken
         as the whole shoe, it is the share of the other one that shows. The contact point T of each region is
-        its own lowest cell row's middle, as the detector found it for Z_C (:attr:`ShoeDetection.region_points`)."""
+        its own lowest cell row's middle, as the detector found it for Z_C (:attr:`ShoeDetection.region_points`).
+        ``t_axes`` (2, 2) [m]: the leg axes of ``det.t1`` and ``det.t2`` (rows) when the caller has them (Z_C's own,
+        :meth:`_z_covariance_axes`), so they are not projected again."""
         cfg = self.config
         t = det.region_points
         if t is None:  # not two regions (one region, or halves of one): no share to compare
-            return np.zeros(len(det.regions)), self._axis_points(np.array([det.t1, det.t2]), direction)
-        axes = self._axis_points(t, direction)
+            axes = t_axes if t_axes is not None else self._axis_points(np.array([det.t1, det.t2]), direction)
+            return np.zeros(len(det.regions)), axes
+        if t_axes is not None and np.array_equal(t[0], det.t1) and np.array_equal(t[1], det.t2):
+            axes = t_axes
+        elif t_axes is not None and np.array_equal(t[0], det.t2) and np.array_equal(t[1], det.t1):
+            axes = t_axes[::-1]  # the regions' order is not T¹, T²'s (sorted by u)
+        else:
+            axes = self._axis_points(t, direction)
         cam = np.asarray(self.base_T_camera.translation[:2], dtype=np.float64)
         if direction is None:
             yaw = np.arctan2(axes[:, 1] - cam[1], axes[:, 0] - cam[0])
@@ -447,13 +468,14 @@ class VisionFrontEnd:
         return np.clip(1.0 - rel / rel.max(), 0.0, 1.0), axes
 
     def _partial_shoe(self, det: ShoeDetection, z: NDArray[np.float64], cov: NDArray[np.float64],
-                      direction: float | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+                      direction: float | None, t_axes: NDArray[np.float64] | None = None) -> tuple[
+                          NDArray[np.float64], NDArray[np.float64]]:
         """Z_C (2,) and its covariance (2, 2) corrected for a part-hidden shoe (``VisionConfig.partial_shoe``):
         each shoe's contact lies anywhere on its hidden depth s nearer the camera (uniform), so the midpoint moves
         s/4 towards the camera along that shoe's ray and gains s²/48 of variance along it (floor plane, then
         through the range-bearing Jacobian at the corrected point)."""
         cfg = self.config
-        hidden, axes = self.hidden_shares(det, direction)
+        hidden, axes = self.hidden_shares(det, direction, t_axes)
         if not np.any(hidden > 0):
             return z, cov
         cam = np.asarray(self.base_T_camera.translation[:2], dtype=np.float64)
@@ -524,21 +546,31 @@ class VisionFrontEnd:
                                     sc.shoe_length_m, sc.shoe_width_m, sc.shoe_height_m)
         return self._prior
 
+    def _envelope(self, bbox: tuple[int, int, int, int]) -> Envelope:
+        """The shape prior's envelope at a region's contact (its bottom-centre pixel), one table look-up per box:
+        :meth:`_shoe_box` and :meth:`_both` both ask for it (kept for the last image's boxes only)."""
+        env = self._envelopes.get(bbox)
+        if env is None:
+            env = self._envelopes[bbox] = self.prior.envelope(*self.prior.contact_pixel(bbox))
+        return env
+
     def _pair(self, a: ShoeRegion, b: ShoeRegion) -> bool:
-        return self.prior.pair_distance(a.bbox, b.bbox) <= self.config.shoes.max_feet_apart_m
+        # ShoePrior.pair_distance, from this image's envelopes
+        pa, pb = self._envelope(a.bbox).floor, self._envelope(b.bbox).floor
+        return float(np.hypot(*(pa - pb))) <= self.config.shoes.max_feet_apart_m
 
     def _shoe_box(self, region: ShoeRegion) -> tuple[int, int, int, int]:
         """The image box (u0, v0, width, height) [px] a shoe at the region's floor contact fills: the region's columns,
         from its bottom up the envelope's height (cut at the image top)."""
         u0, v0, w, h = region.bbox
-        env = self.prior.envelope(*self.prior.contact_pixel(region.bbox))
+        env = self._envelope(region.bbox)
         top = max(0, min(v0, v0 + h - int(math.ceil(env.height)))) if env.height > 0 else v0
         return u0, top, w, v0 + h - top
 
     def _both(self, region: ShoeRegion) -> bool:
         """One region holding both shoes: wider and fuller than one shoe can be at its contact (``ShoeConfig``)."""
         sc = self.config.shoes
-        env = self.prior.envelope(*self.prior.contact_pixel(region.bbox))
+        env = self._envelope(region.bbox)
         return bool(env.area > 0 and region.bbox[2] >= sc.merged_min_width * env.width
                     and region.area >= sc.merged_min_fill * env.area)
 
@@ -561,6 +593,7 @@ class VisionFrontEnd:
     def detect(self, image: object) -> ShoeDetection | None:
         """The target's shoes in ``image`` (Image, CompressedImage, (H, W, 3) uint8 BGR or its :meth:`frame`), or
         None."""
+        self._envelopes.clear()
         return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair,
                             self._both, self._shoe_box)
 
@@ -598,13 +631,13 @@ class VisionFrontEnd:
                 world = self.walking.direction()  # from the Z_C before this image's
             if world is not None:
                 direction = float(wrap_angle(world - base_yaw))
-        z, cov = self._z_and_covariance(det.t1, det.t2, direction)
+        z, cov, axes = self._z_covariance_axes(det.t1, det.t2, direction)
         if not np.all(np.isfinite(z)) or not (cfg.min_range_m <= z[0] <= cfg.max_range_m):
             return []
         if direction is None and cfg.unknown_yaw == "spread":
             cov = cov + self.unknown_yaw_covariance(det.t1, det.t2, z)
         if cfg.partial_shoe == "hidden_depth" and len(det.regions) == 2:
-            z, cov = self._partial_shoe(det, z, cov, direction)
+            z, cov = self._partial_shoe(det, z, cov, direction, axes)
         if cfg.partial_shoe_length_m is not None and len(det.regions) == 2:
             areas = np.array([r.area for r in det.regions], dtype=np.float64)
             hidden = 1.0 - areas.min() / max(areas.max(), 1.0)  # the smaller shoe's hidden share [-]
@@ -691,6 +724,7 @@ def _colour_evidence(
     whole: list[NDArray[np.float64]] = []  # the whole image's integral, once a call needs it
     rotation, translation = cam_T_world.rotation, cam_T_world.translation
     offsets = corners @ rotation.T  # (8, 3) the corners' offsets from their position, camera axes [m]
+    limits = np.array([wid, hgt, wid, hgt], dtype=np.float64)  # the clip of (u_lo, v_lo, u_hi, v_hi) [px]
 
     def evidence(positions: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
@@ -704,16 +738,15 @@ def _colour_evidence(
         uv = project_checked(cam.reshape(-1, 3), k, d).reshape(n, 8, 2)
         finite = np.isfinite(uv)
         ok = finite.all(axis=(1, 2))
-        uv = np.where(finite, uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
-        u_lo, u_hi = uv[..., 0].min(axis=1), uv[..., 0].max(axis=1)
-        v_lo, v_hi = uv[..., 1].min(axis=1), uv[..., 1].max(axis=1)
-        full = np.where(ok, (u_hi - u_lo) * (v_hi - v_lo), 0.0)
+        if not ok.all():
+            uv = np.where(finite, uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
+        lo, hi = uv.min(axis=1), uv.max(axis=1)  # (n, 2) each: the box's (u, v) bounds [px]
+        span = hi - lo
+        full = np.where(ok, span[:, 0] * span[:, 1], 0.0)
         # Pixel-edge bounds of the box (pixel centres at integers), clipped to the image; NaN rows → empty.
-        lo_u, hi_u, lo_v, hi_v = (np.where(ok, x, 0.0) for x in (u_lo, u_hi, v_lo, v_hi))
-        a0 = np.clip(np.floor(lo_u + 0.5), 0, wid).astype(np.int64)
-        a1 = np.clip(np.floor(hi_u + 0.5), 0, wid).astype(np.int64)
-        b0 = np.clip(np.floor(lo_v + 0.5), 0, hgt).astype(np.int64)
-        b1 = np.clip(np.floor(hi_v + 0.5), 0, hgt).astype(np.int64)
+        bounds = np.where(ok[:, None], np.hstack([lo, hi]), 0.0)  # (n, 4): u_lo, v_lo, u_hi, v_hi
+        edges = np.clip(np.floor(bounds + 0.5), 0, limits).astype(np.int64)
+        a0, b0, a1, b1 = edges.T
         area = (a1 - a0) * (b1 - b0)
         good = ok & (area > 0) & (area >= cfg.evidence_min_visible * full)
         if not np.any(good):

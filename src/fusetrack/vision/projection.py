@@ -117,8 +117,14 @@ def project_points(points_cam: ArrayLike, K: ArrayLike, dist: ArrayLike | None =
 def project_checked(p: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float64]:
     """:func:`project_points` of float (N, 3) points with ``k``, ``d`` already checked (:func:`check_intrinsics`):
     for a caller that projects every frame with one calibration (the vision front end checks it once)."""
-    out = np.full((p.shape[0], 2), np.nan)
     ahead = p[:, 2] > MIN_DEPTH
+    if ahead.all():  # the usual case (every point in front of the camera): no masking, the same arithmetic
+        xy = _distort(p[:, :2] / p[:, 2:3], d)
+        out = np.empty((p.shape[0], 2))
+        out[:, 0] = k[0, 0] * xy[:, 0] + k[0, 1] * xy[:, 1] + k[0, 2]
+        out[:, 1] = k[1, 1] * xy[:, 1] + k[1, 2]
+        return out
+    out = np.full((p.shape[0], 2), np.nan)
     if not np.any(ahead):
         return out
     q = p[ahead]

@@ -292,10 +292,16 @@ def likelihood_table(
         return ref / ref.max(), config.backproject_threshold, 1.0
     value = ref.shape[0] == ref.shape[1] + 1
     if isinstance(hsv, ColourFrame):
-        img_hist = hsv.image_histogram(value)
-    else:
-        small = np.ascontiguousarray(hsv[::2, ::2])  # the image's colour distribution: every other pixel is plenty
-        img_hist = colour_histogram(small, None, config.bins, value, prepared=prepared)
+        # once per frame, reference and setting: the detector and the colour evidence both ask for it
+        key = (ref.shape, ref.tobytes(), config.background_prior, config.posterior_threshold)
+        cached = hsv._likelihood.get(key)
+        if cached is None:
+            post = shoe_posterior(ref, hsv.image_histogram(value), config.background_prior)
+            cached = (post, config.posterior_threshold, colour_confidence(ref, post, config.posterior_threshold))
+            hsv._likelihood[key] = cached
+        return cached
+    small = np.ascontiguousarray(hsv[::2, ::2])  # the image's colour distribution: every other pixel is plenty
+    img_hist = colour_histogram(small, None, config.bins, value, prepared=prepared)
     post = shoe_posterior(ref, img_hist, config.background_prior)
     return post, config.posterior_threshold, colour_confidence(ref, post, config.posterior_threshold)
 
