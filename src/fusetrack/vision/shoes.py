@@ -23,7 +23,7 @@ Pixels are OpenCV's ``(u, v)`` [px], u right, v down, the centre of the top-left
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -95,6 +95,14 @@ class ShoeConfig(BaseModel):
     # when the pixels of the reference's colours (backproject_threshold) in the box a shoe at its contact fills (the
     # caller's ``shoe_box``) are within max_colour_distance of the whole reference. False: off.
     whole_shoe: bool = True
+    # The pair by its whole colour (issue 10, the second person): a region's pixels are the reference's colours this
+    # image shows as shoe, so two people's dark shoes match equally when only "dark" is shown. The pixels of its box
+    # that the floor around it (the band of _local_share) does not explain are added back (a sole, a logo, the
+    # shoe's floor-coloured part) and the whole compared with the whole reference (ShoeRegion.box_distance). Of the
+    # accepted pairs, the one with the most pixels among those within pair_colour_margin of the lowest pooled box
+    # distance is taken; None: off (the most pixels alone). Measured on two-rooms-crossing seeds 0-7 (dev): a
+    # second person at D_B >= 0.3 rejected in 0.899 -> 0.948 of 504 frames, 0.05 and 0.1 alike, 0.2 as off [-].
+    pair_colour_margin: float | None = Field(0.1, ge=0)
 
 
 @dataclass(frozen=True)
@@ -113,6 +121,9 @@ class ShoeRegion:
     #: D_B of the whole shoe's box to the whole reference (``ShoeConfig.whole_shoe``), when it was asked for (the
     #: region over the gate on ``colour_distance``); None otherwise.
     whole_distance: float | None = None
+    #: D_B of the region's box (its pixels, and the box's other pixels the floor around does not explain) to the whole
+    #: reference (``ShoeConfig.pair_colour_margin``), when the pair choice asked for it; None otherwise.
+    box_distance: float | None = None
 
 
 @dataclass(frozen=True)
@@ -182,8 +193,9 @@ def _find(
     cfg: ShoeConfig,
     accept: Callable[[ShoeRegion], bool] | None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
-) -> tuple[list[ShoeRegion], NDArray[np.float64], float]:
-    """:func:`find_candidates`, plus the reference part the image can show (sum 1) and its colour confidence."""
+) -> tuple[list[ShoeRegion], NDArray[np.float64], float, ColourFrame]:
+    """:func:`find_candidates`, plus the reference part the image can show (sum 1), its colour confidence and the
+    image's :class:`~fusetrack.vision.colour.ColourFrame`."""
     import cv2
 
     frame = colour_frame(image, cfg.bins)
@@ -243,7 +255,7 @@ def _find(
         if len(out) == cfg.max_candidates:
             break
     out.sort(key=lambda r: -r.area)
-    return out, target / target.sum(), confidence
+    return out, target / target.sum(), confidence, frame
 
 
 def _local_share(binary: NDArray[np.uint8], bbox: tuple[int, int, int, int], margin: float) -> float:
@@ -372,18 +384,57 @@ def _split_columns(cells: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray
     return left, right
 
 
-def _choose(kept: list[ShoeRegion], pair: Callable[[ShoeRegion, ShoeRegion], bool] | None) -> list[ShoeRegion]:
+def _choose(
+    kept: list[ShoeRegion],
+    pair: Callable[[ShoeRegion, ShoeRegion], bool] | None,
+    margin: float | None = None,
+    box_distance: Callable[[ShoeRegion], float] | None = None,
+) -> list[ShoeRegion]:
     """The shoes among the kept regions (largest first): the two largest, or with a ``pair`` test the pair it
-    accepts with the most pixels together (one person's two feet); none accepted: the largest alone."""
+    accepts with the most pixels together (one person's two feet); none accepted: the largest alone. With a
+    ``margin`` and ``box_distance`` (a region's D_B [0, 1] to the whole reference, ``ShoeConfig.pair_colour_margin``)
+    and more than one accepted pair: the most pixels among the pairs whose area-weighted box distance is within
+    ``margin`` of the lowest."""
     if pair is None or len(kept) < 2:
         return kept[:2]
-    best: tuple[int, int, int] | None = None
-    for i in range(len(kept)):
-        for j in range(i + 1, len(kept)):
-            total = kept[i].area + kept[j].area
-            if (best is None or total > best[0]) and pair(kept[i], kept[j]):
-                best = (total, i, j)
-    return kept[:1] if best is None else [kept[best[1]], kept[best[2]]]
+    pairs = [(kept[i].area + kept[j].area, i, j) for i in range(len(kept)) for j in range(i + 1, len(kept))
+             if pair(kept[i], kept[j])]
+    if not pairs:
+        return kept[:1]
+    if margin is not None and box_distance is not None and len(pairs) > 1:
+        dist: dict[int, float] = {}
+        for _, i, j in pairs:
+            for k in (i, j):
+                if k not in dist:
+                    dist[k] = box_distance(kept[k])
+        pooled = [(kept[i].area * dist[i] + kept[j].area * dist[j]) / (kept[i].area + kept[j].area)
+                  for _, i, j in pairs]
+        low = min(pooled)
+        pairs = [p for p, d in zip(pairs, pooled, strict=True) if d <= low + margin]
+    best = pairs[0]
+    for p in pairs[1:]:
+        if p[0] > best[0]:  # the first of equal totals, as before
+            best = p
+    return [kept[best[1]], kept[best[2]]]
+
+
+def _box_distance(frame: ColourFrame, value: bool, region: ShoeRegion, margin: float,
+                  distance_to_whole: Callable[[ArrayLike], float]) -> float:
+    """D_B [0, 1] to the whole reference of ``region`` 's box with what the floor around it explains taken out: the
+    region's own pixels, plus per bin the box's other pixels beyond their count expected from the band beside and
+    below the box (``margin`` × its larger side, as :func:`_local_share`) at the band's colour distribution."""
+    u0, v0, w, h = region.bbox
+    hgt, wid = frame.shape
+    m = max(2, int(round(margin * max(w, h))))
+    a0, a1, b1 = max(0, u0 - m), min(wid, u0 + w + m), min(hgt, v0 + h + m)
+    n_box, n_big = w * h, (a1 - a0) * (b1 - v0)
+    box = frame.histogram(value, None, region.bbox) * n_box  # counts (the histograms sum to 1)
+    band = np.clip(frame.histogram(value, None, (a0, v0, a1 - a0, b1 - v0)) * n_big - box, 0.0, None)
+    own = region.histogram * region.area
+    rest = box - own  # the box's pixels outside the region, per bin
+    if band.sum() > 0:
+        rest = rest - (n_box - region.area) * band / band.sum()
+    return distance_to_whole(own + np.clip(rest, 0.0, None))
 
 
 def detect_shoes(
@@ -406,8 +457,21 @@ def detect_shoes(
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
-    candidates, seen, confidence = _find(image, reference, cfg, accept, shoe_box)
-    kept = _choose([r for r in candidates if r.kept], pair)
+    candidates, seen, confidence, frame = _find(image, reference, cfg, accept, shoe_box)
+    box_distance = None
+    if cfg.pair_colour_margin is not None and pair is not None:
+        ref = check_reference(reference)
+        value, to_whole = ref.shape[0] == ref.shape[1] + 1, bhattacharyya_to(ref)
+        cache: dict[int, float] = {}
+
+        def box_distance(r: ShoeRegion) -> float:  # each region's once, when the pair choice asks for it
+            if id(r) not in cache:
+                cache[id(r)] = _box_distance(frame, value, r, cfg.local_margin, to_whole)
+            return cache[id(r)]
+
+    kept = _choose([r for r in candidates if r.kept], pair, cfg.pair_colour_margin, box_distance)
+    if box_distance is not None:
+        kept = [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in kept]
     if not kept or (confidence < cfg.min_confidence and cfg.local_max_share >= 1.0):
         return None
     c = cfg.cell_px
