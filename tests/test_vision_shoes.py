@@ -8,8 +8,16 @@ import pytest
 
 from fusetrack.errors import InputError
 from fusetrack.tracking.association import bhattacharyya_distance
-from fusetrack.vision.colour import back_project, bhattacharyya, hs_histogram, reference_from_regions, to_hsv
-from fusetrack.vision.shoes import ShoeConfig, contact_cells, detect_shoes, find_candidates
+from fusetrack.vision.colour import (
+    ColourFrame,
+    back_project,
+    bhattacharyya,
+    bhattacharyya_to,
+    hs_histogram,
+    reference_from_regions,
+    to_hsv,
+)
+from fusetrack.vision.shoes import ShoeConfig, _box_distance, contact_cells, detect_shoes, find_candidates
 
 RED = (30, 30, 200)  # BGR, the simulator's target shoes
 BLUE = (200, 90, 20)  # BGR, person B's shoes
@@ -142,3 +150,32 @@ def test_colour_distance_threshold_is_applied() -> None:
 def test_bad_images_raise_input_error(red_ref: np.ndarray, bad: object) -> None:
     with pytest.raises(InputError, match="image"):
         detect_shoes(bad, red_ref)
+
+
+def test_pair_choice_by_the_whole_colour_of_the_boxes() -> None:
+    """Two pairs of black shoes on a grey floor: the target's plain black, a second person's larger and with a white
+    logo in each (a colour the target's reference lacks). The detector's regions are the black pixels of both (the
+    only colour of the reference this image shows), so their own histograms match equally; by pixels the second
+    person's pair wins. The whole colour of the boxes (the logo is in them, the floor around explains none of it)
+    tells them apart: D_B 0 for the target's, √(1 − √0.6) ≈ 0.48 for the other's (60 % of its box black)."""
+    black, white = (20, 20, 20), (235, 235, 235)
+    img = floor()
+    target_boxes = [(150, 300, 40, 30), (220, 300, 40, 30)]  # (u0, v0, w, h)
+    for u0, v0, w, h in target_boxes:
+        img[v0 : v0 + h, u0 : u0 + w] = black
+    other_boxes = [(360, 280, 50, 50), (440, 280, 50, 50)]
+    for u0, v0, w, h in other_boxes:
+        img[v0 : v0 + h, u0 : u0 + w] = black
+        img[v0 + 10 : v0 + 10 + 32, u0 + 9 : u0 + 9 + 31] = white  # 992 of 2500 px: 60 % black left
+    ref = reference_from_regions([patch(black)], value=True)
+    same_row = lambda a, b: abs(a.bbox[1] - b.bbox[1]) < 40  # noqa: E731 - a stand-in for the floor distance test
+    by_pixels = detect_shoes(img, ref, ShoeConfig(pair_colour_margin=None), pair=same_row)
+    assert sorted(r.bbox for r in by_pixels.regions) == other_boxes
+    det = detect_shoes(img, ref, ShoeConfig(pair_colour_margin=0.1), pair=same_row)
+    assert sorted(r.bbox for r in det.regions) == target_boxes
+    assert [r.box_distance for r in det.regions] == pytest.approx([0.0, 0.0], abs=1e-9)
+    frame, to_whole = ColourFrame(img), bhattacharyya_to(ref)
+    want = np.sqrt(1.0 - np.sqrt(1508 / 2500))  # 1508 black of 2500 px in the box, the logo's white unexplained
+    for r in by_pixels.regions:
+        assert r.area == 1508
+        assert _box_distance(frame, True, r, ShoeConfig().local_margin, to_whole) == pytest.approx(want, abs=1e-9)
