@@ -171,7 +171,7 @@ def test_pair_choice_by_the_whole_colour_of_the_boxes() -> None:
     same_row = lambda a, b: abs(a.bbox[1] - b.bbox[1]) < 40  # noqa: E731 - a stand-in for the floor distance test
     by_pixels = detect_shoes(img, ref, ShoeConfig(pair_colour_margin=None), pair=same_row)
     assert sorted(r.bbox for r in by_pixels.regions) == other_boxes
-    det = detect_shoes(img, ref, ShoeConfig(pair_colour_margin=0.1), pair=same_row)
+    det = detect_shoes(img, ref, ShoeConfig(pair_colour_margin=0.1), pair=same_row)  # the option on
     assert sorted(r.bbox for r in det.regions) == target_boxes
     assert [r.box_distance for r in det.regions] == pytest.approx([0.0, 0.0], abs=1e-9)
     frame, to_whole = ColourFrame(img), bhattacharyya_to(ref)

@@ -100,9 +100,11 @@ class ShoeConfig(BaseModel):
     # that the floor around it (the band of _local_share) does not explain are added back (a sole, a logo, the
     # shoe's floor-coloured part) and the whole compared with the whole reference (ShoeRegion.box_distance). Of the
     # accepted pairs, the one with the most pixels among those within pair_colour_margin of the lowest pooled box
-    # distance is taken; None: off (the most pixels alone). Measured on two-rooms-crossing seeds 0-7 (dev): a
-    # second person at D_B >= 0.3 rejected in 0.899 -> 0.948 of 504 frames, 0.05 and 0.1 alike, 0.2 as off [-].
-    pair_colour_margin: float | None = Field(0.1, ge=0)
+    # distance is taken; None (default): off, the most pixels alone. At 0.1, measured (docs/vision.md § Round 4):
+    # two-rooms-crossing seeds 0-7 (dev), second person at D_B >= 0.3 rejected 0.899 -> 0.948 of 504 frames; held
+    # out (crossing 12-17, two-rooms 12-15) 0.922 -> 0.933 of 374, but recall 0.674 -> 0.670 and the light class's
+    # 0.831 -> 0.810 (pairs of one shoe's fragments win on their low, noisy box distances): not on by default [-].
+    pair_colour_margin: float | None = Field(None, ge=0)
 
 
 @dataclass(frozen=True)
