@@ -558,7 +558,8 @@ def _camera_step(
             candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
                                        cam.setup.vision_config)
             colours = candidate.frame(pixels)  # bin codes only: the same for any reference of these bins
-            dets = candidate.push(colours, laser_pose, frame.stamp_ns)
+            walking = walking_tracks(tracker, frame.stamp_ns, candidate.config)
+            dets = candidate.push(colours, laser_pose, frame.stamp_ns, walking_tracks_world=walking)
             agreeing = [d for d in dets if _distance_to(d, laser_pose, target.position) <= AGREE_M]
             if not agreeing:
                 _count(cam, "frames_before_shoe_model")
@@ -573,7 +574,7 @@ def _camera_step(
                 ref = np.asarray(seen, dtype=np.float64) / float(np.sum(seen))
                 candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
                                            cam.setup.vision_config)
-                dets = candidate.push(colours, laser_pose, frame.stamp_ns)
+                dets = candidate.push(colours, laser_pose, frame.stamp_ns, walking_tracks_world=walking)
             cam.reference, cam.vision = ref, candidate
             cam.stats["learned_reference"] = ref
             cam.stats["reference"] = f"learned at {frame.stamp_ns} ns from track {target.id}"
@@ -588,7 +589,8 @@ def _camera_step(
     try:
         if dets is None:
             colours = vision.frame(pixels)  # type: ignore[attr-defined]
-            dets = vision.push(colours, laser_pose, frame.stamp_ns)  # type: ignore[attr-defined]
+            dets = vision.push(colours, laser_pose, frame.stamp_ns,  # type: ignore[attr-defined]
+                               walking_tracks_world=walking_tracks(tracker, frame.stamp_ns, vision.config))  # type: ignore[attr-defined]
         colour = vision.colour_evidence(colours, world_T_camera) if tracker.config.use_colour else None  # type: ignore[attr-defined]
     except InputError as exc:
         _skip_frame(cam, frame, str(exc))
@@ -597,6 +599,23 @@ def _camera_step(
     cam.stats["used_frames"] += 1
     tracks = tracker.step(frame.stamp_ns, laser_pose, dets, colour, reporting=[CAMERA])
     return dets, tracks
+
+
+def walking_tracks(tracker: object, stamp_ns: int, vision_config: object) -> NDArray[np.float64] | None:
+    """The tracker's confirmed tracks walking at ``vision_config.walking_min_speed_mps`` or more, predicted to an
+    image's stamp before its step: (k, 3) ``[x, y, heading]`` [m, m, rad] in the tracking frame (the frame of the
+    laser pose given to ``VisionFrontEnd.push``), which the front end uses for the shoes' yaw (the nearest to its
+    Z_C); None when the tracker does not give them (``Tracker.walking_tracks``) or ``tracker_heading`` is off.
+
+    Why the tracker's: after a gap in the camera's detections at a turn the front end has no walking direction of
+    its own and falls back to the constant heel offset, up to 0.155 m to the side for shoes seen side-on, while
+    the track kept the heading from the laser (docs/experiments.md, Fig. 8)."""
+    if getattr(vision_config, "tracker_heading", "off") == "off":
+        return None
+    fn = getattr(tracker, "walking_tracks", None)
+    if fn is None:
+        return None
+    return fn(stamp_ns, float(vision_config.walking_min_speed_mps))  # type: ignore[attr-defined]
 
 
 #: Laser and camera agree on the target when the camera's Z_C is within this of the laser track [m]: the

@@ -116,6 +116,9 @@ class TrackerGroup:
     last step, ``seconds`` [s] and ``steps`` of its steps, ``filter_warnings`` the
     :class:`~fusetrack.filters.base.FilterWarning` s its steps raised (counted, not shown).
 
+    ``heading_from`` (an index): the member whose tracks' headings the camera front end is given for the
+    shoes' yaw (:meth:`walking_tracks`).
+
     ``swap`` (a sensor name): that stage's detections are replaced by one true measurement per step, the target
     at ``truth_xy(stamp_ns)`` (in W ≈ O, [m]) with the sensor's nominal Σ_Z: the stage made perfect (the paper
     experiment's diagnosis).
@@ -124,9 +127,12 @@ class TrackerGroup:
     sensors = (LASER, CAMERA)  # the group takes every step; each member only those of its filter's sensors
 
     def __init__(self, members: list[Any], swap: str | None = None,
-                 truth_xy: Callable[[int], NDArray[np.float64]] | None = None) -> None:
+                 truth_xy: Callable[[int], NDArray[np.float64]] | None = None, heading_from: int = 0) -> None:
         if not members:
             raise ValueError("a tracker group needs at least one tracker")
+        if not 0 <= heading_from < len(members):
+            raise ValueError(f"heading_from={heading_from}: the group has {len(members)} trackers")
+        self.heading_from = heading_from
         if swap is not None and truth_xy is None:
             raise ValueError(f"swap={swap!r} needs truth_xy, the target's true position at a stamp")
         self.members = members
@@ -150,6 +156,11 @@ class TrackerGroup:
 
     def target(self) -> Track | None:
         return self.members[0].target()
+
+    def walking_tracks(self, stamp_ns: int, min_speed_mps: float) -> NDArray[np.float64]:
+        """``Tracker.walking_tracks`` of the member ``heading_from``: the one whose headings the camera front end
+        is given (one front end feeds every member)."""
+        return self.members[self.heading_from].walking_tracks(stamp_ns, min_speed_mps)
 
     def step(self, *args: Any, reporting: list[str] | None = None, **kwargs: Any) -> list[Track]:
         if self.swap is not None and reporting is not None and self.swap in reporting:

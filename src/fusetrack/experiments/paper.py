@@ -147,7 +147,12 @@ def run_once(task: dict) -> dict:
         trackers.append(Tracker(TrackerConfig(use_colour=colour), m.filter_name, m.n_particles or 100,
                                 # member 0 draws as fusetrack track --seed SEED does (the same run, the same track)
                                 np.random.default_rng(seed + 1000 * k), target_reference=reference if colour else None))
-    group = TrackerGroup(trackers, swap=task.get("swap"), truth_xy=truth.target_at)
+    # the camera front end (one for the group) gets the headings of the first kept member that fuses both sensors
+    # (the Fig. 8 run's FPF@100), else of the first such member, else of the first member
+    fused = [k for k, t in enumerate(trackers) if set(tracker_sensors(t)) >= {LASER, CAMERA}]
+    kept = [k for k in fused if members[k].key in task.get("keep", ())]
+    group = TrackerGroup(trackers, swap=task.get("swap"), truth_xy=truth.target_at,
+                         heading_from=(kept or fused or [0])[0])
     laser_T_camera = task.get("laser_T_camera")
     if laser_T_camera is not None:
         from fusetrack.geometry.transform3d import Transform3D
@@ -557,7 +562,7 @@ def front_end_settings() -> dict:
     return {"laser_arc_correction": legs.arc_correction, "leg_radius_m": legs.leg_radius_m,
             "camera_shoe_yaw_from": vision.shoe_yaw_from, "camera_shoe_footprint": vision.shoe_footprint,
             "camera_heel_offset_m": vision.heel_offset_m, "camera_partial_shoe_length_m": vision.partial_shoe_length_m,
-            "camera_partial_shoe": vision.partial_shoe}
+            "camera_partial_shoe": vision.partial_shoe, "camera_tracker_heading": vision.tracker_heading}
 
 
 def _front_ends_sentence(fe: dict | None) -> str:

@@ -402,6 +402,30 @@ class Tracker:
                 return self._snapshot(t)
         return None
 
+    def walking_tracks(self, stamp_ns: int, min_speed_mps: float) -> NDArray[np.float64]:
+        """The confirmed tracks walking at ``min_speed_mps`` [m/s] or more, before the step at ``stamp_ns``: (k, 3)
+        ``[x, y, heading]`` [m, m, rad] in the tracking frame (the frame of :meth:`step`'s ``laser_pose``).
+
+        Each is its filter's last estimate moved to ``stamp_ns`` by the motion model's deterministic part (Eq. 10:
+        the position along the heading at the estimated speed; speed and heading kept, which is the prediction's
+        mean for both), without predicting the filter (a particle filter would draw). For a camera front end that
+        needs the shoes' yaw at an image (``VisionFrontEnd.push``'s ``walking_tracks_world``).
+        """
+        from fusetrack.filters.models import motion
+
+        rows = []
+        for t in self._tracks:
+            if t.state != CONFIRMED:
+                continue
+            est = self._estimate(t)
+            mean = np.asarray(est.mean, dtype=np.float64)
+            if not _all_finite(mean) or mean[2] < min_speed_mps:
+                continue
+            dt = max((int(stamp_ns) - int(est.stamp_ns)) * _NS, 0.0)
+            x, y, _, heading = motion(mean, dt)[0]
+            rows.append((x, y, _wrap(float(heading))))
+        return np.array(rows, dtype=np.float64).reshape(-1, 3)
+
     # ------------------------------------------------------------------ internals
     @staticmethod
     def _observes(t: _Managed, reporting: Iterable[str] | None) -> bool:

@@ -126,6 +126,18 @@ class VisionConfig(BaseModel):
     walking_window_s: float = Field(1.0, gt=0)
     walking_min_speed_mps: float = Field(0.1, ge=0)
     walking_min_frames: int = Field(4, ge=2)
+    # A tracker's heading (push's walking_tracks_world: the caller's confirmed tracks walking at least
+    # walking_min_speed_mps, predicted to the image's stamp) is used for the shoes' yaw when the nearest of those
+    # tracks is within this of Z_C (first computed with the front end's own direction, or the heel offset) [m]:
+    # the Z_C of a shoe seen side-on with the wrong yaw is up to 0.155 m off, people walk ≥ 0.5 m apart; the
+    # pipeline's AGREE_M (laser and camera agree on the target). "gaps": only when the front end has no direction
+    # of its own (after a gap in the camera's detections at a turn, or at the start); "prefer": the track's
+    # heading before the front end's own; "off": never. Measured (docs/experiments.md, Fig. 8; chosen on seeds
+    # 0-4): the FPF track's heading lags a turn by 30-50° (laser at ~55 % of the scans), so where the front end
+    # has its own the track's made Z_C worse (camera mean error per seed +0.3 to +2.2 mm with "prefer", −0.5 to
+    # −0.7 mm with "gaps"); where it has none the track's beats the heel offset (shoes side-on: up to 15.5 cm).
+    tracker_heading: Literal["prefer", "gaps", "off"] = "gaps"
+    walking_track_gate_m: float = Field(0.4, gt=0)
 
 
 def heel_to_axis(points: ArrayLike, origin: ArrayLike, offset_m: float | ArrayLike) -> NDArray[np.float64]:
@@ -320,6 +332,9 @@ class VisionFrontEnd:
                                         self.config.walking_min_frames)
         #: The walking direction [rad] in base_link the last Z_C was corrected with (None: heel_offset_m).
         self.last_direction: float | None = None
+        #: Where it came from: "given" (push's walking_direction_world), "track" (the nearest of push's
+        #: walking_tracks_world), "own" (this front end's Z_C), or None.
+        self.last_direction_source: str | None = None
         self._prior: ShoePrior | None = None  # the shape prior's tables (vision.shoe_prior), made on first use
 
     # ------------------------------------------------------------------ geometry
@@ -570,6 +585,7 @@ class VisionFrontEnd:
         laser_pose_world: Pose2D | None = None,
         stamp_ns: int | None = None,
         walking_direction_world: float | None = None,
+        walking_tracks_world: ArrayLike | None = None,
     ) -> list[Detection]:
         """Camera detections (0 or 1) of the target in one image.
 
@@ -579,7 +595,11 @@ class VisionFrontEnd:
         the image; Z_C is in the laser frame, but with ``shoe_yaw_from="walking_direction"`` the front end keeps
         its recent Z_C in that frame to know which way the person walks (without it, the constant heel offset).
         ``walking_direction_world`` [rad]: the walking direction in that frame, from a caller that knows it (a
-        tracker's heading), used instead of the front end's own. The stamp is the image's (or ``stamp_ns``).
+        tracker's heading), used instead of the front end's own. ``walking_tracks_world`` (k, 3) ``[x, y, heading]``
+        [m, m, rad] in that frame: a tracker's confirmed, walking tracks predicted to the image's stamp (the
+        pipeline's :func:`fusetrack.pipeline.walking_tracks`); the heading of the one nearest Z_C, within
+        ``walking_track_gate_m``, gives the shoes' yaw (``tracker_heading``). :attr:`last_direction_source` says
+        which direction was used. The stamp is the image's (or ``stamp_ns``).
         Nothing is returned when no shoe is found, only one shoe region is kept (``require_two_shoes``), or T¹, T²
         do not meet the floor. With ``partial_shoe="hidden_depth"`` (the default) a part-hidden shoe moves Z_C and
         widens its covariance (:meth:`_partial_shoe`).
@@ -591,14 +611,29 @@ class VisionFrontEnd:
         if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):
             return []
         direction = None  # the walking direction in base_link [rad]
+        source = None
         if cfg.shoe_yaw_from == "walking_direction" and laser_pose_world is not None:
             base_yaw = laser_pose_world.theta - self.laser_in_base.theta
-            world = walking_direction_world
+            world, source = walking_direction_world, "given"
             if world is None:
-                world = self.walking.direction()  # from the Z_C before this image's
+                world, source = self.walking.direction(), "own"  # from the Z_C before this image's
             if world is not None:
                 direction = float(wrap_angle(world - base_yaw))
+            else:
+                source = None
         z, cov = self._z_and_covariance(det.t1, det.t2, direction)
+        if (walking_tracks_world is not None and walking_direction_world is None and laser_pose_world is not None
+                and cfg.shoe_yaw_from == "walking_direction" and np.all(np.isfinite(z))
+                and (cfg.tracker_heading == "prefer" or (cfg.tracker_heading == "gaps" and direction is None))):
+            tracks = np.asarray(walking_tracks_world, dtype=np.float64).reshape(-1, 3)
+            if len(tracks):
+                r, phi = float(z[0]), float(z[1])
+                xy = laser_pose_world.transform_points(np.array([[r * math.cos(phi), r * math.sin(phi)]]))[0]
+                gap = np.hypot(tracks[:, 0] - xy[0], tracks[:, 1] - xy[1])
+                k = int(np.argmin(gap))
+                if gap[k] <= cfg.walking_track_gate_m:
+                    direction, source = float(wrap_angle(tracks[k, 2] - base_yaw)), "track"
+                    z, cov = self._z_and_covariance(det.t1, det.t2, direction)
         if not np.all(np.isfinite(z)) or not (cfg.min_range_m <= z[0] <= cfg.max_range_m):
             return []
         if direction is None and cfg.unknown_yaw == "spread":
@@ -611,6 +646,7 @@ class VisionFrontEnd:
             var_xy = 0.25 * (hidden * cfg.partial_shoe_length_m) ** 2 / 12.0  # of the midpoint [m²]
             cov = cov + np.diag([var_xy, var_xy / max(float(z[0]), 1e-6) ** 2])
         self.last_direction = direction
+        self.last_direction_source = source
         if laser_pose_world is not None:
             r, phi = float(z[0]), float(z[1])
             self.walking.add(stamp, laser_pose_world.transform_points(np.array([[r * math.cos(phi),
