@@ -603,9 +603,10 @@ def _camera_step(
 
 def walking_tracks(tracker: object, stamp_ns: int, vision_config: object) -> NDArray[np.float64] | None:
     """The tracker's confirmed tracks walking at ``vision_config.walking_min_speed_mps`` or more, predicted to an
-    image's stamp before its step: (k, 3) ``[x, y, heading]`` [m, m, rad] in the tracking frame (the frame of the
-    laser pose given to ``VisionFrontEnd.push``), which the front end uses for the shoes' yaw (the nearest to its
-    Z_C); None when the tracker does not give them (``Tracker.walking_tracks``) or ``tracker_heading`` is off.
+    image's stamp before its step: (k, 4) ``[x, y, heading, heading std]`` [m, m, rad, rad] in the tracking frame
+    (the frame of the laser pose given to ``VisionFrontEnd.push``), which the front end uses for the shoes' yaw
+    (the nearest to its Z_C); None when the tracker does not give them (``Tracker.walking_tracks``) or
+    ``tracker_heading`` is off.
 
     Why the tracker's: after a gap in the camera's detections at a turn the front end has no walking direction of
     its own and falls back to the constant heel offset, up to 0.155 m to the side for shoes seen side-on, while

@@ -403,8 +403,9 @@ class Tracker:
         return None
 
     def walking_tracks(self, stamp_ns: int, min_speed_mps: float) -> NDArray[np.float64]:
-        """The confirmed tracks walking at ``min_speed_mps`` [m/s] or more, before the step at ``stamp_ns``: (k, 3)
-        ``[x, y, heading]`` [m, m, rad] in the tracking frame (the frame of :meth:`step`'s ``laser_pose``).
+        """The confirmed tracks walking at ``min_speed_mps`` [m/s] or more, before the step at ``stamp_ns``: (k, 4)
+        ``[x, y, heading, heading std]`` [m, m, rad, rad] in the tracking frame (the frame of :meth:`step`'s
+        ``laser_pose``; the std from the estimate's heading variance, circular for the particle filters).
 
         Each is its filter's last estimate moved to ``stamp_ns`` by the motion model's deterministic part (Eq. 10:
         the position along the heading at the estimated speed; speed and heading kept, which is the prediction's
@@ -423,8 +424,9 @@ class Tracker:
                 continue
             dt = max((int(stamp_ns) - int(est.stamp_ns)) * _NS, 0.0)
             x, y, _, heading = motion(mean, dt)[0]
-            rows.append((x, y, _wrap(float(heading))))
-        return np.array(rows, dtype=np.float64).reshape(-1, 3)
+            var = float(est.covariance[3, 3])
+            rows.append((x, y, _wrap(float(heading)), math.sqrt(var) if var >= 0.0 else math.nan))
+        return np.array(rows, dtype=np.float64).reshape(-1, 4)
 
     # ------------------------------------------------------------------ internals
     @staticmethod

@@ -137,6 +137,10 @@ class VisionConfig(BaseModel):
     # has its own the track's made Z_C worse (camera mean error per seed +0.3 to +2.2 mm with "prefer", −0.5 to
     # −0.7 mm with "gaps"); where it has none the track's beats the heel offset (shoes side-on: up to 15.5 cm).
     tracker_heading: Literal["prefer", "gaps", "off"] = "gaps"
+    # With the track's heading std σ given (a 4th column of walking_tracks_world): Z_C and its covariance are the
+    # mean and covariance over the heading N(φ, σ²) (3-point Gauss-Hermite: φ, φ ± √3σ, weights 2/3, 1/6, 1/6) of
+    # the Z_C each heading gives; σ is large after a turn (55-78° on the FPF track, seed 4's 44-45 s).
+    tracker_heading_spread: bool = False
     walking_track_gate_m: float = Field(0.4, gt=0)
 
 
@@ -421,6 +425,25 @@ class VisionFrontEnd:
         cov[1, 1] += (cfg.calibration_std_m / max(r, 1e-6)) ** 2 + cfg.shape_bearing_std_rad**2
         return z_all[0], cov
 
+    def _heading_spread(self, det: ShoeDetection, z: NDArray[np.float64], cov: NDArray[np.float64],
+                        direction: float, std_rad: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Z_C (2,) and covariance (2, 2) over a heading N(``direction``, ``std_rad``²) [rad, base_link]: 3-point
+        Gauss-Hermite (``VisionConfig.tracker_heading_spread``); ``z``, ``cov`` those at ``direction``."""
+        h = math.sqrt(3.0) * std_rad
+        zs, covs = [z], [cov]
+        for d in (direction - h, direction + h):
+            zk, ck = self._z_and_covariance(det.t1, det.t2, float(wrap_angle(d)))
+            zs.append(zk)
+            covs.append(ck)
+        w = np.array([2.0 / 3.0, 1.0 / 6.0, 1.0 / 6.0])
+        dz = np.array(zs) - z[None, :]
+        dz[:, 1] = wrap_angle(dz[:, 1])
+        mean_dz = w @ dz
+        out = z + mean_dz
+        out[1] = float(wrap_angle(out[1]))
+        res = dz - mean_dz[None, :]
+        return out, np.tensordot(w, np.array(covs), axes=1) + (res * w[:, None]).T @ res
+
     def unknown_yaw_covariance(self, t1: NDArray[np.float64], t2: NDArray[np.float64],
                                z: NDArray[np.float64]) -> NDArray[np.float64]:
         """The second moment (2, 2) [m², rad²] about ``z`` (2,) (Z_C with the constant heel offset) of the Z_C the
@@ -595,14 +618,15 @@ class VisionFrontEnd:
         the image; Z_C is in the laser frame, but with ``shoe_yaw_from="walking_direction"`` the front end keeps
         its recent Z_C in that frame to know which way the person walks (without it, the constant heel offset).
         ``walking_direction_world`` [rad]: the walking direction in that frame, from a caller that knows it (a
-        tracker's heading), used instead of the front end's own. ``walking_tracks_world`` (k, 3) ``[x, y, heading]``
-        [m, m, rad] in that frame: a tracker's confirmed, walking tracks predicted to the image's stamp (the
-        pipeline's :func:`fusetrack.pipeline.walking_tracks`); the heading of the one nearest Z_C, within
-        ``walking_track_gate_m``, gives the shoes' yaw (``tracker_heading``). :attr:`last_direction_source` says
-        which direction was used. The stamp is the image's (or ``stamp_ns``).
-        Nothing is returned when no shoe is found, only one shoe region is kept (``require_two_shoes``), or T¹, T²
-        do not meet the floor. With ``partial_shoe="hidden_depth"`` (the default) a part-hidden shoe moves Z_C and
-        widens its covariance (:meth:`_partial_shoe`).
+        tracker's heading), used instead of the front end's own. ``walking_tracks_world`` (k, 3) ``[x, y,
+        heading]`` [m, m, rad] in that frame, or (k, 4) with the heading's std [rad]: a tracker's confirmed,
+        walking tracks predicted to the image's stamp (the pipeline's :func:`fusetrack.pipeline.walking_tracks`);
+        the heading of the one nearest Z_C, within ``walking_track_gate_m``, gives the shoes' yaw
+        (``tracker_heading``, ``tracker_heading_spread``). :attr:`last_direction_source` says which direction was
+        used. The stamp is the image's (or ``stamp_ns``). Nothing is returned when no shoe is found, only one shoe
+        region is kept (``require_two_shoes``), or T¹, T² do not meet the floor. With
+        ``partial_shoe="hidden_depth"`` (the default) a part-hidden shoe moves Z_C and widens its covariance
+        (:meth:`_partial_shoe`).
         """
         cfg = self.config
         stamp = _stamp_of(image, stamp_ns)
@@ -625,7 +649,8 @@ class VisionFrontEnd:
         if (walking_tracks_world is not None and walking_direction_world is None and laser_pose_world is not None
                 and cfg.shoe_yaw_from == "walking_direction" and np.all(np.isfinite(z))
                 and (cfg.tracker_heading == "prefer" or (cfg.tracker_heading == "gaps" and direction is None))):
-            tracks = np.asarray(walking_tracks_world, dtype=np.float64).reshape(-1, 3)
+            tracks = np.asarray(walking_tracks_world, dtype=np.float64)
+            tracks = tracks.reshape(-1, tracks.shape[-1] if tracks.ndim == 2 and tracks.shape[-1] == 4 else 3)
             if len(tracks):
                 r, phi = float(z[0]), float(z[1])
                 xy = laser_pose_world.transform_points(np.array([[r * math.cos(phi), r * math.sin(phi)]]))[0]
@@ -634,6 +659,8 @@ class VisionFrontEnd:
                 if gap[k] <= cfg.walking_track_gate_m:
                     direction, source = float(wrap_angle(tracks[k, 2] - base_yaw)), "track"
                     z, cov = self._z_and_covariance(det.t1, det.t2, direction)
+                    if cfg.tracker_heading_spread and tracks.shape[1] == 4 and np.isfinite(tracks[k, 3]):
+                        z, cov = self._heading_spread(det, z, cov, direction, float(tracks[k, 3]))
         if not np.all(np.isfinite(z)) or not (cfg.min_range_m <= z[0] <= cfg.max_range_m):
             return []
         if direction is None and cfg.unknown_yaw == "spread":
