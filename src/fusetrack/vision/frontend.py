@@ -134,12 +134,15 @@ class VisionConfig(BaseModel):
     # of its own (after a gap in the camera's detections at a turn, or at the start); "prefer": the track's
     # heading before the front end's own; "off": never. Measured (docs/experiments.md, Fig. 8; chosen on seeds
     # 0-4): the FPF track's heading lags a turn by 30-50° (laser at ~55 % of the scans), so where the front end
-    # has its own the track's made Z_C worse (camera mean error per seed +0.3 to +2.2 mm with "prefer", −0.5 to
-    # −0.7 mm with "gaps"); where it has none the track's beats the heel offset (shoes side-on: up to 15.5 cm).
+    # has its own the track's made Z_C worse ("prefer": the camera's mean error up on 4 of 5 seeds, +0.3 to
+    # +2.2 mm); where it has none the track's beats the heel offset (shoes side-on: up to 15.5 cm). Fig. 8 over
+    # seeds 0-19: steps ≥ 12 cm 27 → 10, the claim on 8 → 13 of 20 (held out, 15-19: 2 → 5 of 5).
     tracker_heading: Literal["prefer", "gaps", "off"] = "gaps"
     # With the track's heading std σ given (a 4th column of walking_tracks_world): Z_C and its covariance are the
     # mean and covariance over the heading N(φ, σ²) (3-point Gauss-Hermite: φ, φ ± √3σ, weights 2/3, 1/6, 1/6) of
-    # the Z_C each heading gives; σ is large after a turn (55-78° on the FPF track, seed 4's 44-45 s).
+    # the Z_C each heading gives; σ is large after a turn (55-78° on the FPF track, seed 4's 44-45 s). Calibrated
+    # where the heading lags (NEES 31 → 2.4, tests/test_tracker_heading.py), but Fig. 8 mixed: steps ≥ 12 cm 6
+    # against 5 on seeds 0-4 and 4 against 2 on seeds 10-14 (0 against 3 on 5-9): off (docs/experiments.md).
     tracker_heading_spread: bool = False
     walking_track_gate_m: float = Field(0.4, gt=0)
 
