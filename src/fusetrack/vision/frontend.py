@@ -126,6 +126,25 @@ class VisionConfig(BaseModel):
     walking_window_s: float = Field(1.0, gt=0)
     walking_min_speed_mps: float = Field(0.1, ge=0)
     walking_min_frames: int = Field(4, ge=2)
+    # A tracker's heading (push's walking_tracks_world: the caller's confirmed tracks walking at least
+    # walking_min_speed_mps, predicted to the image's stamp) is used for the shoes' yaw when the nearest of those
+    # tracks is within this of Z_C (first computed with the front end's own direction, or the heel offset) [m]:
+    # the Z_C of a shoe seen side-on with the wrong yaw is up to 0.155 m off, people walk ≥ 0.5 m apart; the
+    # pipeline's AGREE_M (laser and camera agree on the target). "gaps": only when the front end has no direction
+    # of its own (after a gap in the camera's detections at a turn, or at the start); "prefer": the track's
+    # heading before the front end's own; "off": never. Measured (docs/experiments.md, Fig. 8; chosen on seeds
+    # 0-4): the FPF track's heading lags a turn by 30-50° (laser at ~55 % of the scans), so where the front end
+    # has its own the track's made Z_C worse ("prefer": the camera's mean error up on 4 of 5 seeds, +0.3 to
+    # +2.2 mm); where it has none the track's beats the heel offset (shoes side-on: up to 15.5 cm). Fig. 8 over
+    # seeds 0-19: steps ≥ 12 cm 27 → 10, the claim on 8 → 13 of 20 (held out, 15-19: 2 → 5 of 5).
+    tracker_heading: Literal["prefer", "gaps", "off"] = "gaps"
+    # With the track's heading std σ given (a 4th column of walking_tracks_world): Z_C and its covariance are the
+    # mean and covariance over the heading N(φ, σ²) (3-point Gauss-Hermite: φ, φ ± √3σ, weights 2/3, 1/6, 1/6) of
+    # the Z_C each heading gives; σ is large after a turn (55-78° on the FPF track, seed 4's 44-45 s). Calibrated
+    # where the heading lags (NEES 31 → 2.4, tests/test_tracker_heading.py), but Fig. 8 mixed: steps ≥ 12 cm 6
+    # against 5 on seeds 0-4 and 4 against 2 on seeds 10-14 (0 against 3 on 5-9): off (docs/experiments.md).
+    tracker_heading_spread: bool = False
+    walking_track_gate_m: float = Field(0.4, gt=0)
 
 
 def heel_to_axis(points: ArrayLike, origin: ArrayLike, offset_m: float | ArrayLike) -> NDArray[np.float64]:
@@ -320,6 +339,9 @@ class VisionFrontEnd:
                                         self.config.walking_min_frames)
         #: The walking direction [rad] in base_link the last Z_C was corrected with (None: heel_offset_m).
         self.last_direction: float | None = None
+        #: Where it came from: "given" (push's walking_direction_world), "track" (the nearest of push's
+        #: walking_tracks_world), "own" (this front end's Z_C), or None.
+        self.last_direction_source: str | None = None
         self._prior: ShoePrior | None = None  # the shape prior's tables (vision.shoe_prior), made on first use
         self._envelopes: dict[tuple[int, int, int, int], Envelope] = {}  # this image's, by bbox (_envelope)
 
@@ -418,6 +440,25 @@ class VisionFrontEnd:
         cov[0, 0] += cfg.calibration_std_m**2
         cov[1, 1] += (cfg.calibration_std_m / max(r, 1e-6)) ** 2 + cfg.shape_bearing_std_rad**2
         return z_all[0], cov, np.vstack([a1[0], a2[0]])
+
+    def _heading_spread(self, det: ShoeDetection, z: NDArray[np.float64], cov: NDArray[np.float64],
+                        direction: float, std_rad: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Z_C (2,) and covariance (2, 2) over a heading N(``direction``, ``std_rad``²) [rad, base_link]: 3-point
+        Gauss-Hermite (``VisionConfig.tracker_heading_spread``); ``z``, ``cov`` those at ``direction``."""
+        h = math.sqrt(3.0) * std_rad
+        zs, covs = [z], [cov]
+        for d in (direction - h, direction + h):
+            zk, ck = self._z_and_covariance(det.t1, det.t2, float(wrap_angle(d)))
+            zs.append(zk)
+            covs.append(ck)
+        w = np.array([2.0 / 3.0, 1.0 / 6.0, 1.0 / 6.0])
+        dz = np.array(zs) - z[None, :]
+        dz[:, 1] = wrap_angle(dz[:, 1])
+        mean_dz = w @ dz
+        out = z + mean_dz
+        out[1] = float(wrap_angle(out[1]))
+        res = dz - mean_dz[None, :]
+        return out, np.tensordot(w, np.array(covs), axes=1) + (res * w[:, None]).T @ res
 
     def unknown_yaw_covariance(self, t1: NDArray[np.float64], t2: NDArray[np.float64],
                                z: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -603,6 +644,7 @@ class VisionFrontEnd:
         laser_pose_world: Pose2D | None = None,
         stamp_ns: int | None = None,
         walking_direction_world: float | None = None,
+        walking_tracks_world: ArrayLike | None = None,
     ) -> list[Detection]:
         """Camera detections (0 or 1) of the target in one image.
 
@@ -612,10 +654,15 @@ class VisionFrontEnd:
         the image; Z_C is in the laser frame, but with ``shoe_yaw_from="walking_direction"`` the front end keeps
         its recent Z_C in that frame to know which way the person walks (without it, the constant heel offset).
         ``walking_direction_world`` [rad]: the walking direction in that frame, from a caller that knows it (a
-        tracker's heading), used instead of the front end's own. The stamp is the image's (or ``stamp_ns``).
-        Nothing is returned when no shoe is found, only one shoe region is kept (``require_two_shoes``), or T¹, T²
-        do not meet the floor. With ``partial_shoe="hidden_depth"`` (the default) a part-hidden shoe moves Z_C and
-        widens its covariance (:meth:`_partial_shoe`).
+        tracker's heading), used instead of the front end's own. ``walking_tracks_world`` (k, 3) ``[x, y,
+        heading]`` [m, m, rad] in that frame, or (k, 4) with the heading's std [rad]: a tracker's confirmed,
+        walking tracks predicted to the image's stamp (the pipeline's :func:`fusetrack.pipeline.walking_tracks`);
+        the heading of the one nearest Z_C, within ``walking_track_gate_m``, gives the shoes' yaw
+        (``tracker_heading``, ``tracker_heading_spread``). :attr:`last_direction_source` says which direction was
+        used. The stamp is the image's (or ``stamp_ns``). Nothing is returned when no shoe is found, only one shoe
+        region is kept (``require_two_shoes``), or T¹, T² do not meet the floor. With
+        ``partial_shoe="hidden_depth"`` (the default) a part-hidden shoe moves Z_C and widens its covariance
+        (:meth:`_partial_shoe`).
         """
         cfg = self.config
         stamp = _stamp_of(image, stamp_ns)
@@ -624,14 +671,32 @@ class VisionFrontEnd:
         if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):
             return []
         direction = None  # the walking direction in base_link [rad]
+        source = None
         if cfg.shoe_yaw_from == "walking_direction" and laser_pose_world is not None:
             base_yaw = laser_pose_world.theta - self.laser_in_base.theta
-            world = walking_direction_world
+            world, source = walking_direction_world, "given"
             if world is None:
-                world = self.walking.direction()  # from the Z_C before this image's
+                world, source = self.walking.direction(), "own"  # from the Z_C before this image's
             if world is not None:
                 direction = float(wrap_angle(world - base_yaw))
+            else:
+                source = None
         z, cov, axes = self._z_covariance_axes(det.t1, det.t2, direction)
+        if (walking_tracks_world is not None and walking_direction_world is None and laser_pose_world is not None
+                and cfg.shoe_yaw_from == "walking_direction" and np.all(np.isfinite(z))
+                and (cfg.tracker_heading == "prefer" or (cfg.tracker_heading == "gaps" and direction is None))):
+            tracks = np.asarray(walking_tracks_world, dtype=np.float64)
+            tracks = tracks.reshape(-1, tracks.shape[-1] if tracks.ndim == 2 and tracks.shape[-1] == 4 else 3)
+            if len(tracks):
+                r, phi = float(z[0]), float(z[1])
+                xy = laser_pose_world.transform_points(np.array([[r * math.cos(phi), r * math.sin(phi)]]))[0]
+                gap = np.hypot(tracks[:, 0] - xy[0], tracks[:, 1] - xy[1])
+                k = int(np.argmin(gap))
+                if gap[k] <= cfg.walking_track_gate_m:
+                    direction, source = float(wrap_angle(tracks[k, 2] - base_yaw)), "track"
+                    z, cov, axes = self._z_covariance_axes(det.t1, det.t2, direction)
+                    if cfg.tracker_heading_spread and tracks.shape[1] == 4 and np.isfinite(tracks[k, 3]):
+                        z, cov = self._heading_spread(det, z, cov, direction, float(tracks[k, 3]))
         if not np.all(np.isfinite(z)) or not (cfg.min_range_m <= z[0] <= cfg.max_range_m):
             return []
         if direction is None and cfg.unknown_yaw == "spread":
@@ -644,6 +709,7 @@ class VisionFrontEnd:
             var_xy = 0.25 * (hidden * cfg.partial_shoe_length_m) ** 2 / 12.0  # of the midpoint [m²]
             cov = cov + np.diag([var_xy, var_xy / max(float(z[0]), 1e-6) ** 2])
         self.last_direction = direction
+        self.last_direction_source = source
         if laser_pose_world is not None:
             r, phi = float(z[0]), float(z[1])
             self.walking.add(stamp, laser_pose_world.transform_points(np.array([[r * math.cos(phi),
