@@ -24,6 +24,7 @@ uint8 or bool, non-zero = inside.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -183,8 +184,10 @@ def bhattacharyya_to(q: ArrayLike) -> Callable[[ArrayLike], float]:
         sa = a.sum()
         if qn is None or sa <= 0.0:
             return 1.0
-        bc = float(np.sum(np.sqrt(np.clip(a / sa, 0.0, None) * qn)))
-        return float(np.sqrt(max(0.0, 1.0 - min(bc, 1.0))))
+        # np.clip(x, 0, None) is np.maximum(x, 0) and np.sum(x) is x.sum() (numpy's own dispatch, skipped: the
+        # same ufuncs, the same numbers); math.sqrt of a float is IEEE's correctly rounded root, as np.sqrt's
+        bc = float(np.sqrt(np.maximum(a / sa, 0.0) * qn).sum())
+        return math.sqrt(max(0.0, 1.0 - min(bc, 1.0)))
 
     return distance
 
@@ -321,6 +324,9 @@ def _add_value_bins(hs_codes: NDArray[np.uint8], v: NDArray[np.uint8]) -> NDArra
         return cv2.addWeighted(hs_codes, 1.0, v, _V_SCALE, _V_SHIFT)
     return cv2.add(hs_codes, cv2.LUT(v, v_bin))
 _FOLD_INDEX: dict[tuple[int, bool], NDArray[np.int64]] = {}
+#: ColourFrame._lut_u8's tables by (bins, value, scale_to_max, shape, bytes) of the table, oldest first
+_LUT_CACHE: dict[tuple, NDArray[np.uint8]] = {}
+_LUT_CACHE_SIZE = 32
 
 
 class ColourFrame:
@@ -396,11 +402,20 @@ class ColourFrame:
 
     def _lut_u8(self, ref: NDArray[np.float64], value: bool, scale_to_max: bool) -> NDArray[np.uint8]:
         """(256,) uint8 per code: the value ``cv2.calcBackProject`` writes for it (:func:`back_project`'s table
-        scaled to 0-255 in float32, rounded to nearest as OpenCV's ``saturate_cast``)."""
-        top = ref.max() if scale_to_max else 1.0
-        scaled = (np.clip(ref / top, 0.0, 1.0) * 255.0).astype(np.float32)
-        per_code = self._per_code(scaled.astype(np.float64), value).astype(np.float32)
-        return np.clip(np.rint(per_code), 0, 255).astype(np.uint8)
+        scaled to 0-255 in float32, rounded to nearest as OpenCV's ``saturate_cast``). Remembered by table (the
+        reference's is asked for every frame; read-only, shared)."""
+        key = (self.bins, value, scale_to_max, ref.shape, ref.tobytes())
+        lut = _LUT_CACHE.get(key)
+        if lut is None:
+            top = ref.max() if scale_to_max else 1.0
+            scaled = (np.clip(ref / top, 0.0, 1.0) * 255.0).astype(np.float32)
+            per_code = self._per_code(scaled.astype(np.float64), value).astype(np.float32)
+            lut = np.clip(np.rint(per_code), 0, 255).astype(np.uint8)
+            lut.flags.writeable = False
+            if len(_LUT_CACHE) >= _LUT_CACHE_SIZE:  # the per-frame posteriors: keep the newest only
+                _LUT_CACHE.pop(next(iter(_LUT_CACHE)))
+            _LUT_CACHE[key] = lut
+        return lut
 
     def back_project(self, table: ArrayLike, scale_to_max: bool = True) -> NDArray[np.float32]:
         """:func:`back_project` of ``table`` ((m, m) or (m + 1, m)) onto this image: (H, W) float32 in [0, 1]."""
@@ -514,6 +529,16 @@ def check_reference(reference: ArrayLike) -> NDArray[np.float64]:
     ref = np.asarray(reference, dtype=np.float64)
     if ref.ndim != 2 or ref.shape[1] < 2 or ref.shape[0] not in (ref.shape[1], ref.shape[1] + 1):
         raise InputError(f"reference histogram: expected shape (m, m) or (m + 1, m), got {ref.shape}")
+    key = (ref.shape, ref.tobytes())  # the same reference is checked several times a frame: once is enough
+    if key in _CHECKED:
+        return ref
     if not np.all(np.isfinite(ref)) or np.any(ref < 0) or ref.max() <= 0:
         raise InputError("reference histogram: needs finite non-negative values, not all zero")
+    if len(_CHECKED) >= _LUT_CACHE_SIZE:
+        _CHECKED.pop(next(iter(_CHECKED)))
+    _CHECKED[key] = None
     return ref
+
+
+#: check_reference's tables that passed, by (shape, bytes), oldest first
+_CHECKED: dict[tuple, None] = {}

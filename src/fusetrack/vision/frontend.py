@@ -803,21 +803,28 @@ def _colour_evidence(
         cam = (p @ rotation[:, :2].T + translation)[:, None, :] + offsets[None, :, :]  # (n, 8, 3)
         uv = project_checked(cam.reshape(-1, 3), k, d).reshape(n, 8, 2)
         finite = np.isfinite(uv)
+        every = bool(finite.all())  # the usual case: every corner in front of the camera, no row masked
         ok = finite.all(axis=(1, 2))
-        if not ok.all():
+        if not every:
             uv = np.where(finite, uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
         lo, hi = uv.min(axis=1), uv.max(axis=1)  # (n, 2) each: the box's (u, v) bounds [px]
         span = hi - lo
-        full = np.where(ok, span[:, 0] * span[:, 1], 0.0)
+        full = span[:, 0] * span[:, 1]
         # Pixel-edge bounds of the box (pixel centres at integers), clipped to the image; NaN rows → empty.
-        bounds = np.where(ok[:, None], np.hstack([lo, hi]), 0.0)  # (n, 4): u_lo, v_lo, u_hi, v_hi
-        edges = np.clip(np.floor(bounds + 0.5), 0, limits).astype(np.int64)
+        bounds = np.hstack([lo, hi])  # (n, 4): u_lo, v_lo, u_hi, v_hi
+        if not every:
+            full = np.where(ok, full, 0.0)
+            bounds = np.where(ok[:, None], bounds, 0.0)
+        # np.clip's own ufunc on floats is max then min (the bounds are finite, never −0): the same numbers
+        edges = np.minimum(np.maximum(np.floor(bounds + 0.5), 0.0), limits).astype(np.int64)
         a0, b0, a1, b1 = edges.T
         area = (a1 - a0) * (b1 - b0)
         good = ok & (area > 0) & (area >= cfg.evidence_min_visible * full)
-        if not np.any(good):
+        all_good = bool(good.all())
+        if not all_good and not good.any():
             return out
-        a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
+        if not all_good:
+            a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
         # The integral image (the back-projection's integers summed in int32: exact sums, whatever the span) of the
         # boxes' span only, or of the whole image, made once, when they span most of it.
         u_min, v_min, u_max, v_max = int(a0.min()), int(b0.min()), int(a1.max()), int(b1.max())
@@ -829,9 +836,13 @@ def _colour_evidence(
             integral = cv2.integral(back_projection(v_min, v_max, u_min, u_max), sdepth=sdepth)
         a0, a1, b0, b1 = a0 - u_min, a1 - u_min, b0 - v_min, b1 - v_min
         total = (integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]) * bp_scale
-        mean = total / area[good]
-        f = np.clip(mean / m_ref, 0.0, 1.0)
-        out[good] = 1.0 - confidence * (1.0 - np.sqrt(np.clip(1.0 - np.sqrt(f), 0.0, 1.0)))
+        mean = total / (area if all_good else area[good])
+        # np.clip as max then min (its float ufunc; mean ≥ 0 and 1 − √f are never −0): the same numbers
+        f = np.minimum(np.maximum(mean / m_ref, 0.0), 1.0)
+        d_b = 1.0 - confidence * (1.0 - np.sqrt(np.minimum(np.maximum(1.0 - np.sqrt(f), 0.0), 1.0)))
+        if all_good:
+            return d_b
+        out[good] = d_b
         return out
 
     return evidence

@@ -101,6 +101,21 @@ def _distort(p: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float
     return np.column_stack([xd, yd])
 
 
+_RADIAL: dict[bytes, tuple[float, float, float] | None] = {}
+
+
+def _radial_terms(d: NDArray[np.float64]) -> tuple[float, float, float] | None:
+    """(k1, k2, k3) of a checked distortion vector with no other non-zero term (tangential, rational, prism), else
+    None; remembered by vector."""
+    key = d.tobytes()
+    if key not in _RADIAL:
+        c = np.zeros(12)
+        c[: d.size] = d
+        others = c[[2, 3, 5, 6, 7, 8, 9, 10, 11]]  # p1, p2, k4-k6, s1-s4
+        _RADIAL[key] = (float(c[0]), float(c[1]), float(c[4])) if d.size and not np.any(others) else None
+    return _RADIAL[key]
+
+
 def project_points(points_cam: ArrayLike, K: ArrayLike, dist: ArrayLike | None = None) -> NDArray[np.float64]:
     """Project camera-frame points (N, 3) [m] to distorted pixels (N, 2) [px].
 
@@ -119,7 +134,25 @@ def project_checked(p: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[n
     for a caller that projects every frame with one calibration (the vision front end checks it once)."""
     ahead = p[:, 2] > MIN_DEPTH
     if ahead.all():  # the usual case (every point in front of the camera): no masking, the same arithmetic
-        xy = _distort(p[:, :2] / p[:, 2:3], d)
+        xy = p[:, :2] / p[:, 2:3]
+        radial = _radial_terms(d)
+        if radial is not None:
+            # k1, k2 (k3) only, the usual calibration: _distort's radial numerator in its order, and the terms it
+            # adds that are zero here left out (x · radial + 0 is x · radial; the denominator 1 + 0 is 1): the same
+            # pixels. Points so far off axis that r⁶ could overflow take _distort (its NaN from 0 · inf).
+            x, y = xy[:, 0], xy[:, 1]
+            r2 = x * x + y * y
+            if r2.max() < 1e60:
+                k1, k2, k3 = radial
+                r4 = r2 * r2
+                f = 1.0 + k1 * r2 + k2 * r4
+                if k3 != 0.0:
+                    f = f + k3 * (r4 * r2)
+                out = np.empty((p.shape[0], 2))
+                out[:, 0] = k[0, 0] * (x * f) + k[0, 1] * (y * f) + k[0, 2]
+                out[:, 1] = k[1, 1] * (y * f) + k[1, 2]
+                return out
+        xy = _distort(xy, d)
         out = np.empty((p.shape[0], 2))
         out[:, 0] = k[0, 0] * xy[:, 0] + k[0, 1] * xy[:, 1] + k[0, 2]
         out[:, 1] = k[1, 1] * xy[:, 1] + k[1, 2]
