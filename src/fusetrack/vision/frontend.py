@@ -147,6 +147,14 @@ class VisionConfig(BaseModel):
     walking_track_gate_m: float = Field(0.4, gt=0)
 
 
+#: Z_C's Jacobian by central differences (VisionFrontEnd._z_covariance_axes): ± this on u1, v1, u2, v2 [px]
+_JACOBIAN_STEP_PX = 0.5
+_STEPS = np.zeros((9, 4))  # the unperturbed pair, then (+h, −h) per coordinate; made once
+_STEPS[1::2, [0, 1, 2, 3]] = np.diag([_JACOBIAN_STEP_PX] * 4)
+_STEPS[2::2, [0, 1, 2, 3]] = np.diag([-_JACOBIAN_STEP_PX] * 4)
+_STEPS_1, _STEPS_2 = _STEPS[:, :2].copy(), _STEPS[:, 2:].copy()  # (9, 2) T¹'s and T²'s
+
+
 def heel_to_axis(points: ArrayLike, origin: ArrayLike, offset_m: float | ArrayLike) -> NDArray[np.float64]:
     """Floor contact points (N, 2) [m] moved ``offset_m`` [m] (a scalar or one per point, (N,)) further from
     ``origin`` (2,) [m] (the camera's floor position, same frame) along their horizontal rays: from the shoe's
@@ -425,12 +433,9 @@ class VisionFrontEnd:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """:meth:`_z_and_covariance`, and the leg axes (2, 2) [m] in base_link of T¹ and T² (rows) of its Z_C."""
         cfg = self.config
-        h = 0.5
+        h = _JACOBIAN_STEP_PX
         # the unperturbed pair first, then ± h on u1, v1, u2, v2 (one projection)
-        steps = np.zeros((9, 4))
-        steps[1::2, [0, 1, 2, 3]] = np.diag([h, h, h, h])
-        steps[2::2, [0, 1, 2, 3]] = np.diag([-h, -h, -h, -h])
-        z_all, a1, a2 = self._midpoint_z_axes(t1 + steps[:, :2], t2 + steps[:, 2:], direction)
+        z_all, a1, a2 = self._midpoint_z_axes(t1 + _STEPS_1, t2 + _STEPS_2, direction)
         r, z = float(z_all[0, 0]), z_all[1:]
         dz = z[0::2] - z[1::2]  # (4, 2): +h minus −h per perturbed coordinate
         dz[:, 1] = wrap_angle(dz[:, 1])

@@ -236,6 +236,10 @@ def intersect_floor(
     with np.errstate(divide="ignore", invalid="ignore"):
         s = (floor_z - o[2]) / d[:, 2]
     hit = np.isfinite(s) & (s > 0.0)
+    if hit.all():  # every ray meets the floor ahead (the usual case): no masking, the same arithmetic
+        out = o + s[:, None] * d
+        out[:, 2] = floor_z
+        return out
     out = np.full(r.shape, np.nan)
     out[hit] = o + s[hit, None] * d[hit]
     out[hit, 2] = floor_z  # exact, not 1e-16 off
@@ -339,16 +343,26 @@ def box_silhouette_areas(
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     psi = np.asarray(yaws, dtype=np.float64).reshape(-1)
     length, width, height = size_m
-    e = np.column_stack([np.cos(psi), np.sin(psi)])
-    n = np.column_stack([-e[:, 1], e[:, 0]])
-    sa = np.array([-0.5, 0.5, 0.5, -0.5] * 2) * length
-    sb = np.array([-0.5, -0.5, 0.5, 0.5] * 2) * width
-    xy = c[:, None, :] + sa[None, :, None] * e[:, None, :] + sb[None, :, None] * n[:, None, :]  # (N, 8, 2)
-    z = np.broadcast_to(np.repeat([0.0, height], 4)[None, :, None], (len(c), 8, 1))
-    pts = np.concatenate([xy, z], axis=2).reshape(-1, 3) @ cam_T_floor.rotation.T + cam_T_floor.translation
+    e = np.empty((len(c), 2))
+    e[:, 0], e[:, 1] = np.cos(psi), np.sin(psi)
+    n = np.empty((len(c), 2))
+    n[:, 0], n[:, 1] = -e[:, 1], e[:, 0]
+    sa = _BOX_A * length
+    sb = _BOX_B * width
+    pts = np.empty((len(c), 8, 3))
+    pts[:, :, :2] = c[:, None, :] + sa[None, :, None] * e[:, None, :] + sb[None, :, None] * n[:, None, :]
+    pts[:, :4, 2], pts[:, 4:, 2] = 0.0, height  # the footprint's corners, then the top's
+    pts = pts.reshape(-1, 3) @ cam_T_floor.rotation.T + cam_T_floor.translation
     uv = project_checked(pts, K, dist).reshape(len(c), 8, 2)
     out = np.full(len(c), np.nan)
+    whole = np.isfinite(uv).all(axis=(1, 2)).tolist()
+    uv32 = uv.astype(np.float32)
     for k in range(len(c)):
-        if np.all(np.isfinite(uv[k])):
-            out[k] = float(cv2.contourArea(cv2.convexHull(uv[k].astype(np.float32))))
+        if whole[k]:
+            out[k] = float(cv2.contourArea(cv2.convexHull(uv32[k])))
     return out
+
+
+#: box_silhouette_areas' corners along and across the box (× length, × width): the footprint, then the top
+_BOX_A = np.array([-0.5, 0.5, 0.5, -0.5] * 2)
+_BOX_B = np.array([-0.5, -0.5, 0.5, 0.5] * 2)

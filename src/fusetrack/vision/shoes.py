@@ -170,6 +170,12 @@ def _clean(binary: NDArray[np.uint8], k: int) -> NDArray[np.uint8]:
     if k <= 1:
         return binary
     kernel = np.ones((k, k), np.uint8)
+    if k % 2 == 1:
+        # The opening (erode, dilate) then the closing (dilate, erode), with the two dilations in the middle as one
+        # by the (2k − 1) square: a square dilated by a square, centred (k odd), and OpenCV's default border is
+        # neutral for each, so within the image the two passes and the one give the same map (3 passes, not 4).
+        wide = np.ones((2 * k - 1, 2 * k - 1), np.uint8)
+        return cv2.erode(cv2.dilate(cv2.erode(binary, kernel), wide), kernel)
     out = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)
     return cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel)
 
