@@ -250,5 +250,7 @@ def bhattacharyya_distance(p: ArrayLike, q: ArrayLike) -> float:
     sa, sb = a.sum(), b.sum()
     if sa <= 0.0 or sb <= 0.0:
         return 1.0
-    bc = float(np.sum(np.sqrt(np.clip(a / sa, 0.0, None) * np.clip(b / sb, 0.0, None))))
-    return float(np.sqrt(max(0.0, 1.0 - min(bc, 1.0))))
+    # np.clip(x, 0, None) is np.maximum(x, 0) and np.sum(x) is x.sum() (numpy's dispatch skipped, the same ufuncs);
+    # math.sqrt of a float is the correctly rounded root, as np.sqrt's: the same numbers, a few µs less per call
+    bc = float(np.sqrt(np.maximum(a / sa, 0.0) * np.maximum(b / sb, 0.0)).sum())
+    return math.sqrt(max(0.0, 1.0 - min(bc, 1.0)))

@@ -155,6 +155,14 @@ _STEPS[2::2, [0, 1, 2, 3]] = np.diag([-_JACOBIAN_STEP_PX] * 4)
 _STEPS_1, _STEPS_2 = _STEPS[:, :2].copy(), _STEPS[:, 2:].copy()  # (9, 2) T¹'s and T²'s
 
 
+def _range_bearing_of(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N, 2) ``[r, φ]`` [m, rad] of laser-frame points q (N, 2) [m]."""
+    out = np.empty_like(q)
+    out[:, 0] = np.hypot(q[:, 0], q[:, 1])
+    out[:, 1] = np.arctan2(q[:, 1], q[:, 0])
+    return out
+
+
 def heel_to_axis(points: ArrayLike, origin: ArrayLike, offset_m: float | ArrayLike) -> NDArray[np.float64]:
     """Floor contact points (N, 2) [m] moved ``offset_m`` [m] (a scalar or one per point, (N,)) further from
     ``origin`` (2,) [m] (the camera's floor position, same frame) along their horizontal rays: from the shoe's
@@ -331,6 +339,9 @@ class VisionFrontEnd:
         self._camera_forward = axis / max(float(np.hypot(axis[0], axis[1])), 1e-12)
         self.laser_in_base = laser_in_base
         self._base_to_laser = laser_in_base.inverse()
+        # its transform_points' terms (x, y, cos θ, sin θ), made once: _to_laser does its arithmetic on them
+        x, y, t = np.asarray(self._base_to_laser.as_array(), dtype=np.float64).reshape(3)
+        self._to_laser_terms = (x, y, np.cos(t), np.sin(t))
         self._camera_T_base = base_T_camera_optical.inverse()
         ref = np.asarray(reference_histogram, dtype=np.float64)
         b = self.config.shoes.bins
@@ -363,8 +374,16 @@ class VisionFrontEnd:
     def range_bearing(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) ``[r, φ]`` [m, rad] in the laser frame of the floor points at pixels (N, 2) [px]."""
         p = self.floor_points_base(pixels)[:, :2]
-        q = self._base_to_laser.transform_points(p)
-        return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])])
+        return _range_bearing_of(self._to_laser(p))
+
+    def _to_laser(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """base_link points (N, 2) float [m] → the laser frame: ``self._base_to_laser.transform_points(p)``, its
+        arithmetic on the terms made at construction."""
+        x, y, c, s = self._to_laser_terms
+        out = np.empty_like(p)
+        out[:, 0] = c * p[:, 0] - s * p[:, 1] + x
+        out[:, 1] = s * p[:, 0] + c * p[:, 1] + y
+        return out
 
     def _midpoint_z(
         self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
@@ -381,8 +400,7 @@ class VisionFrontEnd:
         """:meth:`_midpoint_z` (k, 2), and the leg axes (k, 2) [m] in base_link of T¹ and of T² it was made from."""
         p = self._axis_points(np.vstack([t1, t2]), direction)
         p1, p2 = p[: len(t1)], p[len(t1) :]
-        q = self._base_to_laser.transform_points(0.5 * (p1 + p2))
-        return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])]), p1, p2
+        return _range_bearing_of(self._to_laser(0.5 * (p1 + p2))), p1, p2
 
     def _axis_points(self, t: NDArray[np.float64], direction: float | None = None) -> NDArray[np.float64]:
         """The leg axis (k, 2) [m] in base_link of each of k shoes from its contact point T (k, 2) [px]: as

@@ -259,7 +259,9 @@ def _find(
         if kept and local:
             kept = area >= cfg.local_min_fill * w * h and \
                 _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
-        out.append(ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
+        # the region as made above when nothing was added to it (most candidates: not kept, no whole-shoe test)
+        out.append(region if not kept and whole_dist is None else
+                   ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
         if len(out) == cfg.max_candidates:
             break
     out.sort(key=lambda r: -r.area)
@@ -353,7 +355,9 @@ def contact_cells(cells: NDArray[np.int64]) -> NDArray[np.int64]:
 def _unique_cells(cells: NDArray[np.int64]) -> NDArray[np.int64]:
     """``np.unique(cells, axis=0)`` of (M, 2) non-negative (row, column) indices: sorted by row, then column."""
     width = int(cells[:, 1].max()) + 1 if len(cells) else 1
-    keys = np.unique(cells[:, 0] * width + cells[:, 1])
+    keys = np.sort(cells[:, 0] * width + cells[:, 1])  # np.unique of integers: sorted, each once
+    if len(keys) > 1:
+        keys = keys[np.concatenate(([True], keys[1:] != keys[:-1]))]
     return np.column_stack([keys // width, keys % width]).astype(np.int64)
 
 
@@ -361,7 +365,8 @@ def lowest_point(contacts: NDArray[np.int64], cell_px: int) -> NDArray[np.float6
     """(u, v) [px]: the middle of the lowest row of contact cells (K, 2) (row, column), at the cell centres."""
     row = contacts[:, 0].max()
     cols = contacts[contacts[:, 0] == row, 1]
-    return np.array([(cols.mean() + 0.5) * cell_px, (row + 0.5) * cell_px])
+    mean = np.add.reduce(cols, dtype=np.float64) / len(cols)  # cols.mean(): its float64 sum over the count
+    return np.array([(mean + 0.5) * cell_px, (row + 0.5) * cell_px])
 
 
 def _cell_centres(cells: NDArray[np.int64], cell_px: int) -> NDArray[np.float64]:
