@@ -750,9 +750,22 @@ class VisionFrontEnd:
 
 
 def _expected_backprojection(reference: NDArray[np.float64]) -> float:
-    """Mean back-projection [0, 1] of a pixel drawn from ``reference`` itself: Σ q² / max q."""
-    q = reference / reference.sum()
-    return float(np.sum(q * q) / q.max())
+    """Mean back-projection [0, 1] of a pixel drawn from ``reference`` itself: Σ q² / max q (remembered by
+    reference: the colour evidence asks for its own every frame)."""
+    key = (reference.shape, reference.tobytes())
+    m = _EXPECTED.get(key)
+    if m is None:
+        q = reference / reference.sum()
+        m = float(np.sum(q * q) / q.max())
+        if len(_EXPECTED) >= 32:
+            _EXPECTED.pop(next(iter(_EXPECTED)))
+        _EXPECTED[key] = m
+    return m
+
+
+_EXPECTED: dict[tuple, float] = {}
+#: the colour evidence's patch corners (8, 3) [m] by (half side, height), read-only
+_CORNERS: dict[tuple[float, float], NDArray[np.float64]] = {}
 
 
 def colour_evidence(
@@ -809,8 +822,13 @@ def _colour_evidence(
     hgt, wid = frame.shape
     cam_T_world = world_T_camera.inverse()
     s, z_top = cfg.evidence_half_side_m, cfg.evidence_height_m
-    corners = np.array([[dx, dy, dz] for dx in (-s, s) for dy in (-s, s) for dz in (0.0, z_top)])  # (8, 3)
+    corners = _CORNERS.get((s, z_top))
+    if corners is None:
+        corners = np.array([[dx, dy, dz] for dx in (-s, s) for dy in (-s, s) for dz in (0.0, z_top)])  # (8, 3)
+        corners.flags.writeable = False
+        _CORNERS[(s, z_top)] = corners
     whole: list[NDArray[np.float64]] = []  # the whole image's integral, once a call needs it
+    calls: list[None] = []  # one per call that reached the integral
     rotation, translation = cam_T_world.rotation, cam_T_world.translation
     offsets = corners @ rotation.T  # (8, 3) the corners' offsets from their position, camera axes [m]
     limits = np.array([wid, hgt, wid, hgt], dtype=np.float64)  # the clip of (u_lo, v_lo, u_hi, v_hi) [px]
@@ -830,7 +848,14 @@ def _colour_evidence(
         ok = finite.all(axis=(1, 2))
         if not every:
             uv = np.where(finite, uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
-        lo, hi = uv.min(axis=1), uv.max(axis=1)  # (n, 2) each: the box's (u, v) bounds [px]
+        # (n, 2) each: the box's (u, v) bounds [px]; uv.min(axis=1), uv.max(axis=1) as three halvings (exact, and
+        # 10x faster than numpy's reduction over the middle axis of (n, 8, 2))
+        lo = np.minimum(uv[:, :4], uv[:, 4:])
+        lo = np.minimum(lo[:, :2], lo[:, 2:])
+        lo = np.minimum(lo[:, 0], lo[:, 1])
+        hi = np.maximum(uv[:, :4], uv[:, 4:])
+        hi = np.maximum(hi[:, :2], hi[:, 2:])
+        hi = np.maximum(hi[:, 0], hi[:, 1])
         span = hi - lo
         full = span[:, 0] * span[:, 1]
         # Pixel-edge bounds of the box (pixel centres at integers), clipped to the image; NaN rows → empty.
@@ -849,9 +874,11 @@ def _colour_evidence(
         if not all_good:
             a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
         # The integral image (the back-projection's integers summed in int32: exact sums, whatever the span) of the
-        # boxes' span only, or of the whole image, made once, when they span most of it.
+        # boxes' span only, or of the whole image, made once, when they span most of it and this is not the first
+        # call (a single call, the pipeline's once a frame, needs the span alone; the sums are the same integers).
         u_min, v_min, u_max, v_max = int(a0.min()), int(b0.min()), int(a1.max()), int(b1.max())
-        if (u_max - u_min) * (v_max - v_min) > 0.5 * hgt * wid:
+        calls.append(None)
+        if (whole or len(calls) > 1) and (u_max - u_min) * (v_max - v_min) > 0.5 * hgt * wid:
             if not whole:
                 whole.append(cv2.integral(back_projection(0, hgt, 0, wid), sdepth=sdepth))
             integral, u_min, v_min = whole[0], 0, 0
