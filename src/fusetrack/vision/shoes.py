@@ -234,7 +234,7 @@ def _find(
         if w * h < cfg.min_area_px:  # fewer pixels than that in its box: too small, whatever its shape
             continue
         fill = np.zeros((h, w), np.uint8)
-        cv2.drawContours(fill, contours, i, 1, -1, offset=(-u0, -v0))
+        cv2.drawContours(fill, (contours[i],), 0, 1, -1, offset=(-u0, -v0))  # this one alone: not all N converted
         sub = cv2.bitwise_and(fill, binary[v0 : v0 + h, u0 : u0 + w])
         area = cv2.countNonZero(sub)
         if area < cfg.min_area_px:
