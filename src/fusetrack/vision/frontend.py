@@ -31,6 +31,7 @@ from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import Detection
 from fusetrack.vision.colour import ColourFrame, back_project, check_image
 from fusetrack.vision.projection import (
+    UNDISTORT_CRITERIA,
     box_silhouette_areas,
     check_intrinsics,
     intersect_floor,
@@ -331,6 +332,8 @@ class VisionFrontEnd:
     ) -> None:
         self.config = config or VisionConfig()
         self.K, self.D = check_intrinsics(camera_info.K, camera_info.D)
+        # undistort_checked's choice, made once: a lens model with a non-zero term takes cv2.undistortPoints
+        self._lens = bool(self.D.size and self.D.any())
         self.width, self.height = int(camera_info.width), int(camera_info.height)
         self.base_T_camera = base_T_camera_optical
         self._camera_origin = tuple(float(x) for x in base_T_camera_optical.translation)  # (3,) [m], base_link
@@ -578,7 +581,17 @@ class VisionFrontEnd:
         u0, v0, w, hgt = region.bbox
         uc = u0 + 0.5 * (w - 1)
         # both rays from one undistortion; the bottom one cut with the floor z = 0 (base_link)
-        rays = rays_checked(np.array([[uc, v0 + hgt - 0.5], [uc, v0 - 0.5]]), self.K, self.D)
+        px = np.array([[uc, v0 + hgt - 0.5], [uc, v0 - 0.5]])
+        if self._lens:  # rays_checked's steps for two finite pixels through a lens, without its checks
+            import cv2
+
+            rays = np.empty((2, 3))
+            rays[:, :2] = cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.D,
+                                              criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
+            rays[:, 2] = 1.0
+            rays /= np.sqrt(np.add.reduce(rays * rays, axis=1, keepdims=True))
+        else:
+            rays = rays_checked(px, self.K, self.D)
         (dx, dy, dz), (rx, ry, rz) = (rays @ self.base_T_camera.rotation.T).tolist()  # down, up; floats from here
         ox, oy, oz = self._camera_origin
         if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dz) and dz < -1e-12):

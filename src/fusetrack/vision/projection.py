@@ -30,6 +30,8 @@ MIN_DEPTH = 1e-6
 #: Undistortion stops when the reprojection error is below this [px] (or after ``_UNDISTORT_MAX_ITER``).
 _UNDISTORT_EPS_PX = 1e-9
 _UNDISTORT_MAX_ITER = 50
+#: cv2.undistortPoints' stopping rule from the two above (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS = 3)
+UNDISTORT_CRITERIA = (3, _UNDISTORT_MAX_ITER, _UNDISTORT_EPS_PX)
 
 
 def camera_matrix(fx: float, fy: float, cx: float, cy: float) -> NDArray[np.float64]:
@@ -191,8 +193,7 @@ def undistort_checked(px: NDArray[np.float64], k: NDArray[np.float64], d: NDArra
         return out
     import cv2
 
-    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, _UNDISTORT_MAX_ITER, _UNDISTORT_EPS_PX)
-    und = cv2.undistortPoints(px[ok].reshape(-1, 1, 2), k, d, criteria=criteria)
+    und = cv2.undistortPoints(px[ok].reshape(-1, 1, 2), k, d, criteria=UNDISTORT_CRITERIA)
     out[ok] = und.reshape(-1, 2)
     return out
 
