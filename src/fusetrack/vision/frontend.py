@@ -849,16 +849,15 @@ def _colour_evidence(
     def evidence(positions: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
         n = len(p)
-        out = np.ones(n)
         if n == 0:
-            return out
+            return np.ones(0)
         # The corners in the camera frame: each position's own point (on the floor) plus the corners' offsets,
         # both rotated once (R (p + c) + t = (R p + t) + R c), then projected in one call.
         cam = (p @ rotation[:, :2].T + translation)[:, None, :] + offsets[None, :, :]  # (n, 8, 3)
         uv = project_checked(cam.reshape(-1, 3), k, d).reshape(n, 8, 2)
         finite = np.isfinite(uv)
         every = bool(finite.all())  # the usual case: every corner in front of the camera, no row masked
-        ok = finite.all(axis=(1, 2))
+        ok = True if every else finite.all(axis=(1, 2))
         if not every:
             uv = np.where(finite, uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
         # (n, 2) each: the box's (u, v) bounds [px]; uv.min(axis=1), uv.max(axis=1) as three halvings (exact, and
@@ -883,7 +882,7 @@ def _colour_evidence(
         good = ok & (area > 0) & (area >= cfg.evidence_min_visible * full)
         all_good = bool(good.all())
         if not all_good and not good.any():
-            return out
+            return np.ones(n)
         if not all_good:
             a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
         # The integral image (the back-projection's integers summed in int32: exact sums, whatever the span) of the
@@ -905,6 +904,7 @@ def _colour_evidence(
         d_b = 1.0 - confidence * (1.0 - np.sqrt(np.minimum(np.maximum(1.0 - np.sqrt(f), 0.0), 1.0)))
         if all_good:
             return d_b
+        out = np.ones(n)
         out[good] = d_b
         return out
 

@@ -136,13 +136,13 @@ def project_checked(p: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[n
     for a caller that projects every frame with one calibration (the vision front end checks it once)."""
     ahead = p[:, 2] > MIN_DEPTH
     if ahead.all():  # the usual case (every point in front of the camera): no masking, the same arithmetic
-        xy = p[:, :2] / p[:, 2:3]
         radial = _radial_terms(d)
         if radial is not None:
             # k1, k2 (k3) only, the usual calibration: _distort's radial numerator in its order, and the terms it
             # adds that are zero here left out (x · radial + 0 is x · radial; the denominator 1 + 0 is 1): the same
             # pixels. Points so far off axis that r⁶ could overflow take _distort (its NaN from 0 · inf).
-            x, y = xy[:, 0], xy[:, 1]
+            z = p[:, 2]
+            x, y = p[:, 0] / z, p[:, 1] / z  # p[:, :2] / p[:, 2:3] per column: the same quotients, contiguous
             r2 = x * x + y * y
             if r2.max() < 1e60:
                 k1, k2, k3 = radial
@@ -151,10 +151,11 @@ def project_checked(p: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[n
                 if k3 != 0.0:
                     f = f + k3 * (r4 * r2)
                 out = np.empty((p.shape[0], 2))
-                out[:, 0] = k[0, 0] * (x * f) + k[0, 1] * (y * f) + k[0, 2]
-                out[:, 1] = k[1, 1] * (y * f) + k[1, 2]
+                yd = y * f
+                out[:, 0] = k[0, 0] * (x * f) + k[0, 1] * yd + k[0, 2]
+                out[:, 1] = k[1, 1] * yd + k[1, 2]
                 return out
-        xy = _distort(xy, d)
+        xy = _distort(p[:, :2] / p[:, 2:3], d)
         out = np.empty((p.shape[0], 2))
         out[:, 0] = k[0, 0] * xy[:, 0] + k[0, 1] * xy[:, 1] + k[0, 2]
         out[:, 1] = k[1, 1] * xy[:, 1] + k[1, 2]
