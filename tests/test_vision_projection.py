@@ -185,3 +185,20 @@ def test_floor_range_bearing_is_the_general_backprojection_seen_from_the_laser_a
     np.testing.assert_allclose(b[ok], np.arctan2(world[ok, 1], world[ok, 0]), atol=1e-9)
     u, v = floor_pixel(r[ok], b[ok], K, h, tilt, offset)
     np.testing.assert_allclose(np.column_stack([u, v]), px[ok], atol=1e-6)
+
+
+@pytest.mark.parametrize("dist", [np.array([-0.05, 0.01, 0.0, 0.0]), np.array([-0.05, 0.01, 0.0, 0.0, 0.002]),
+                                  np.array([0.08, -0.02, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])])
+def test_radial_only_lens_projects_as_opencv_and_as_the_full_model(dist):
+    """A lens with radial terms only (the usual calibration) takes project_checked's short path: the pixels are
+    OpenCV's, and the same numbers as the full 12-term model (``_distort``) gives, to the bit."""
+    from fusetrack.vision.projection import _distort, project_checked
+
+    rng = np.random.default_rng(5)
+    pts = np.column_stack([rng.uniform(-2, 2, 300), rng.uniform(-1.5, 1.5, 300), rng.uniform(0.5, 6.0, 300)])
+    ours = project_checked(pts, K, dist)
+    ref, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), K, dist)
+    np.testing.assert_allclose(ours, ref.reshape(-1, 2), atol=1e-9)
+    xy = _distort(pts[:, :2] / pts[:, 2:3], dist)
+    full = np.column_stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]])
+    np.testing.assert_array_equal(ours, full)

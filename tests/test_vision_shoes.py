@@ -179,3 +179,19 @@ def test_pair_choice_by_the_whole_colour_of_the_boxes() -> None:
     for r in by_pixels.regions:
         assert r.area == 1508
         assert _box_distance(frame, True, r, ShoeConfig().local_margin, to_whole) == pytest.approx(want, abs=1e-9)
+
+
+@pytest.mark.parametrize("k", [2, 3, 4, 5])
+def test_clean_is_opencvs_opening_then_closing(k):
+    """The shoe-pixel map's cleaning (3 passes for an odd kernel: the two middle dilations as one) is exactly
+    OpenCV's opening then closing by the k x k square, blobs at the image border included."""
+    from fusetrack.vision.shoes import _clean
+
+    rng = np.random.default_rng(k)
+    kernel = np.ones((k, k), np.uint8)
+    for _ in range(5):
+        binary = (rng.uniform(0, 1, (61, 83)) > 0.55).astype(np.uint8)
+        binary[:7, :9] = 1  # a blob in the corner
+        binary[30:40, -3:] = 1  # one at the right edge
+        plain = cv2.morphologyEx(cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
+        np.testing.assert_array_equal(_clean(binary, k), plain)
