@@ -413,7 +413,7 @@ class ColourFrame:
             lut = np.clip(np.rint(per_code), 0, 255).astype(np.uint8)
             lut.flags.writeable = False
             if len(_LUT_CACHE) >= _LUT_CACHE_SIZE:  # the per-frame posteriors: keep the newest only
-                _LUT_CACHE.pop(next(iter(_LUT_CACHE)))
+                _LUT_CACHE.pop(next(iter(_LUT_CACHE)), None)
             _LUT_CACHE[key] = lut
         return lut
 
@@ -535,7 +535,7 @@ def check_reference(reference: ArrayLike) -> NDArray[np.float64]:
     if not np.all(np.isfinite(ref)) or np.any(ref < 0) or ref.max() <= 0:
         raise InputError("reference histogram: needs finite non-negative values, not all zero")
     if len(_CHECKED) >= _LUT_CACHE_SIZE:
-        _CHECKED.pop(next(iter(_CHECKED)))
+        _CHECKED.pop(next(iter(_CHECKED)), None)
     _CHECKED[key] = None
     return ref
 

@@ -771,7 +771,7 @@ def _expected_backprojection(reference: NDArray[np.float64]) -> float:
         q = reference / reference.sum()
         m = float(np.sum(q * q) / q.max())
         if len(_EXPECTED) >= 32:
-            _EXPECTED.pop(next(iter(_EXPECTED)))
+            _EXPECTED.pop(next(iter(_EXPECTED)), None)
         _EXPECTED[key] = m
     return m
 
