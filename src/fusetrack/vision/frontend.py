@@ -31,6 +31,7 @@ from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import Detection
 from fusetrack.vision.colour import ColourFrame, back_project, check_image
 from fusetrack.vision.projection import (
+    UNDISTORT_CRITERIA,
     box_silhouette_areas,
     check_intrinsics,
     intersect_floor,
@@ -145,6 +146,22 @@ class VisionConfig(BaseModel):
     # against 5 on seeds 0-4 and 4 against 2 on seeds 10-14 (0 against 3 on 5-9): off (docs/experiments.md).
     tracker_heading_spread: bool = False
     walking_track_gate_m: float = Field(0.4, gt=0)
+
+
+#: Z_C's Jacobian by central differences (VisionFrontEnd._z_covariance_axes): ± this on u1, v1, u2, v2 [px]
+_JACOBIAN_STEP_PX = 0.5
+_STEPS = np.zeros((9, 4))  # the unperturbed pair, then (+h, −h) per coordinate; made once
+_STEPS[1::2, [0, 1, 2, 3]] = np.diag([_JACOBIAN_STEP_PX] * 4)
+_STEPS[2::2, [0, 1, 2, 3]] = np.diag([-_JACOBIAN_STEP_PX] * 4)
+_STEPS_1, _STEPS_2 = _STEPS[:, :2].copy(), _STEPS[:, 2:].copy()  # (9, 2) T¹'s and T²'s
+
+
+def _range_bearing_of(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N, 2) ``[r, φ]`` [m, rad] of laser-frame points q (N, 2) [m]."""
+    out = np.empty_like(q)
+    out[:, 0] = np.hypot(q[:, 0], q[:, 1])
+    out[:, 1] = np.arctan2(q[:, 1], q[:, 0])
+    return out
 
 
 def heel_to_axis(points: ArrayLike, origin: ArrayLike, offset_m: float | ArrayLike) -> NDArray[np.float64]:
@@ -315,6 +332,8 @@ class VisionFrontEnd:
     ) -> None:
         self.config = config or VisionConfig()
         self.K, self.D = check_intrinsics(camera_info.K, camera_info.D)
+        # undistort_checked's choice, made once: a lens model with a non-zero term takes cv2.undistortPoints
+        self._lens = bool(self.D.size and self.D.any())
         self.width, self.height = int(camera_info.width), int(camera_info.height)
         self.base_T_camera = base_T_camera_optical
         self._camera_origin = tuple(float(x) for x in base_T_camera_optical.translation)  # (3,) [m], base_link
@@ -323,6 +342,9 @@ class VisionFrontEnd:
         self._camera_forward = axis / max(float(np.hypot(axis[0], axis[1])), 1e-12)
         self.laser_in_base = laser_in_base
         self._base_to_laser = laser_in_base.inverse()
+        # its transform_points' terms (x, y, cos θ, sin θ), made once: _to_laser does its arithmetic on them
+        x, y, t = np.asarray(self._base_to_laser.as_array(), dtype=np.float64).reshape(3)
+        self._to_laser_terms = (x, y, np.cos(t), np.sin(t))
         self._camera_T_base = base_T_camera_optical.inverse()
         ref = np.asarray(reference_histogram, dtype=np.float64)
         b = self.config.shoes.bins
@@ -355,8 +377,16 @@ class VisionFrontEnd:
     def range_bearing(self, pixels: ArrayLike) -> NDArray[np.float64]:
         """(N, 2) ``[r, φ]`` [m, rad] in the laser frame of the floor points at pixels (N, 2) [px]."""
         p = self.floor_points_base(pixels)[:, :2]
-        q = self._base_to_laser.transform_points(p)
-        return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])])
+        return _range_bearing_of(self._to_laser(p))
+
+    def _to_laser(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """base_link points (N, 2) float [m] → the laser frame: ``self._base_to_laser.transform_points(p)``, its
+        arithmetic on the terms made at construction."""
+        x, y, c, s = self._to_laser_terms
+        out = np.empty_like(p)
+        out[:, 0] = c * p[:, 0] - s * p[:, 1] + x
+        out[:, 1] = s * p[:, 0] + c * p[:, 1] + y
+        return out
 
     def _midpoint_z(
         self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
@@ -373,8 +403,7 @@ class VisionFrontEnd:
         """:meth:`_midpoint_z` (k, 2), and the leg axes (k, 2) [m] in base_link of T¹ and of T² it was made from."""
         p = self._axis_points(np.vstack([t1, t2]), direction)
         p1, p2 = p[: len(t1)], p[len(t1) :]
-        q = self._base_to_laser.transform_points(0.5 * (p1 + p2))
-        return np.column_stack([np.hypot(q[:, 0], q[:, 1]), np.arctan2(q[:, 1], q[:, 0])]), p1, p2
+        return _range_bearing_of(self._to_laser(0.5 * (p1 + p2))), p1, p2
 
     def _axis_points(self, t: NDArray[np.float64], direction: float | None = None) -> NDArray[np.float64]:
         """The leg axis (k, 2) [m] in base_link of each of k shoes from its contact point T (k, 2) [px]: as
@@ -425,12 +454,9 @@ class VisionFrontEnd:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """:meth:`_z_and_covariance`, and the leg axes (2, 2) [m] in base_link of T¹ and T² (rows) of its Z_C."""
         cfg = self.config
-        h = 0.5
+        h = _JACOBIAN_STEP_PX
         # the unperturbed pair first, then ± h on u1, v1, u2, v2 (one projection)
-        steps = np.zeros((9, 4))
-        steps[1::2, [0, 1, 2, 3]] = np.diag([h, h, h, h])
-        steps[2::2, [0, 1, 2, 3]] = np.diag([-h, -h, -h, -h])
-        z_all, a1, a2 = self._midpoint_z_axes(t1 + steps[:, :2], t2 + steps[:, 2:], direction)
+        z_all, a1, a2 = self._midpoint_z_axes(t1 + _STEPS_1, t2 + _STEPS_2, direction)
         r, z = float(z_all[0, 0]), z_all[1:]
         dz = z[0::2] - z[1::2]  # (4, 2): +h minus −h per perturbed coordinate
         dz[:, 1] = wrap_angle(dz[:, 1])
@@ -555,7 +581,17 @@ class VisionFrontEnd:
         u0, v0, w, hgt = region.bbox
         uc = u0 + 0.5 * (w - 1)
         # both rays from one undistortion; the bottom one cut with the floor z = 0 (base_link)
-        rays = rays_checked(np.array([[uc, v0 + hgt - 0.5], [uc, v0 - 0.5]]), self.K, self.D)
+        px = np.array([[uc, v0 + hgt - 0.5], [uc, v0 - 0.5]])
+        if self._lens:  # rays_checked's steps for two finite pixels through a lens, without its checks
+            import cv2
+
+            rays = np.empty((2, 3))
+            rays[:, :2] = cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.D,
+                                              criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
+            rays[:, 2] = 1.0
+            rays /= np.sqrt(np.add.reduce(rays * rays, axis=1, keepdims=True))
+        else:
+            rays = rays_checked(px, self.K, self.D)
         (dx, dy, dz), (rx, ry, rz) = (rays @ self.base_T_camera.rotation.T).tolist()  # down, up; floats from here
         ox, oy, oz = self._camera_origin
         if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dz) and dz < -1e-12):
@@ -727,9 +763,22 @@ class VisionFrontEnd:
 
 
 def _expected_backprojection(reference: NDArray[np.float64]) -> float:
-    """Mean back-projection [0, 1] of a pixel drawn from ``reference`` itself: Σ q² / max q."""
-    q = reference / reference.sum()
-    return float(np.sum(q * q) / q.max())
+    """Mean back-projection [0, 1] of a pixel drawn from ``reference`` itself: Σ q² / max q (remembered by
+    reference: the colour evidence asks for its own every frame)."""
+    key = (reference.shape, reference.tobytes())
+    m = _EXPECTED.get(key)
+    if m is None:
+        q = reference / reference.sum()
+        m = float(np.sum(q * q) / q.max())
+        if len(_EXPECTED) >= 32:
+            _EXPECTED.pop(next(iter(_EXPECTED)), None)
+        _EXPECTED[key] = m
+    return m
+
+
+_EXPECTED: dict[tuple, float] = {}
+#: the colour evidence's patch corners (8, 3) [m] by (half side, height), read-only
+_CORNERS: dict[tuple[float, float], NDArray[np.float64]] = {}
 
 
 def colour_evidence(
@@ -786,8 +835,13 @@ def _colour_evidence(
     hgt, wid = frame.shape
     cam_T_world = world_T_camera.inverse()
     s, z_top = cfg.evidence_half_side_m, cfg.evidence_height_m
-    corners = np.array([[dx, dy, dz] for dx in (-s, s) for dy in (-s, s) for dz in (0.0, z_top)])  # (8, 3)
+    corners = _CORNERS.get((s, z_top))
+    if corners is None:
+        corners = np.array([[dx, dy, dz] for dx in (-s, s) for dy in (-s, s) for dz in (0.0, z_top)])  # (8, 3)
+        corners.flags.writeable = False
+        _CORNERS[(s, z_top)] = corners
     whole: list[NDArray[np.float64]] = []  # the whole image's integral, once a call needs it
+    calls: list[None] = []  # one per call that reached the integral
     rotation, translation = cam_T_world.rotation, cam_T_world.translation
     offsets = corners @ rotation.T  # (8, 3) the corners' offsets from their position, camera axes [m]
     limits = np.array([wid, hgt, wid, hgt], dtype=np.float64)  # the clip of (u_lo, v_lo, u_hi, v_hi) [px]
@@ -795,33 +849,48 @@ def _colour_evidence(
     def evidence(positions: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
         n = len(p)
-        out = np.ones(n)
         if n == 0:
-            return out
+            return np.ones(0)
         # The corners in the camera frame: each position's own point (on the floor) plus the corners' offsets,
         # both rotated once (R (p + c) + t = (R p + t) + R c), then projected in one call.
         cam = (p @ rotation[:, :2].T + translation)[:, None, :] + offsets[None, :, :]  # (n, 8, 3)
         uv = project_checked(cam.reshape(-1, 3), k, d).reshape(n, 8, 2)
         finite = np.isfinite(uv)
-        ok = finite.all(axis=(1, 2))
-        if not ok.all():
+        every = bool(finite.all())  # the usual case: every corner in front of the camera, no row masked
+        ok = True if every else finite.all(axis=(1, 2))
+        if not every:
             uv = np.where(finite, uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
-        lo, hi = uv.min(axis=1), uv.max(axis=1)  # (n, 2) each: the box's (u, v) bounds [px]
+        # (n, 2) each: the box's (u, v) bounds [px]; uv.min(axis=1), uv.max(axis=1) as three halvings (exact, and
+        # 10x faster than numpy's reduction over the middle axis of (n, 8, 2))
+        lo = np.minimum(uv[:, :4], uv[:, 4:])
+        lo = np.minimum(lo[:, :2], lo[:, 2:])
+        lo = np.minimum(lo[:, 0], lo[:, 1])
+        hi = np.maximum(uv[:, :4], uv[:, 4:])
+        hi = np.maximum(hi[:, :2], hi[:, 2:])
+        hi = np.maximum(hi[:, 0], hi[:, 1])
         span = hi - lo
-        full = np.where(ok, span[:, 0] * span[:, 1], 0.0)
+        full = span[:, 0] * span[:, 1]
         # Pixel-edge bounds of the box (pixel centres at integers), clipped to the image; NaN rows → empty.
-        bounds = np.where(ok[:, None], np.hstack([lo, hi]), 0.0)  # (n, 4): u_lo, v_lo, u_hi, v_hi
-        edges = np.clip(np.floor(bounds + 0.5), 0, limits).astype(np.int64)
+        bounds = np.hstack([lo, hi])  # (n, 4): u_lo, v_lo, u_hi, v_hi
+        if not every:
+            full = np.where(ok, full, 0.0)
+            bounds = np.where(ok[:, None], bounds, 0.0)
+        # np.clip's own ufunc on floats is max then min (the bounds are finite, never −0): the same numbers
+        edges = np.minimum(np.maximum(np.floor(bounds + 0.5), 0.0), limits).astype(np.int64)
         a0, b0, a1, b1 = edges.T
         area = (a1 - a0) * (b1 - b0)
         good = ok & (area > 0) & (area >= cfg.evidence_min_visible * full)
-        if not np.any(good):
-            return out
-        a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
+        all_good = bool(good.all())
+        if not all_good and not good.any():
+            return np.ones(n)
+        if not all_good:
+            a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
         # The integral image (the back-projection's integers summed in int32: exact sums, whatever the span) of the
-        # boxes' span only, or of the whole image, made once, when they span most of it.
+        # boxes' span only, or of the whole image, made once, when they span most of it and this is not the first
+        # call (a single call, the pipeline's once a frame, needs the span alone; the sums are the same integers).
         u_min, v_min, u_max, v_max = int(a0.min()), int(b0.min()), int(a1.max()), int(b1.max())
-        if (u_max - u_min) * (v_max - v_min) > 0.5 * hgt * wid:
+        calls.append(None)
+        if (whole or len(calls) > 1) and (u_max - u_min) * (v_max - v_min) > 0.5 * hgt * wid:
             if not whole:
                 whole.append(cv2.integral(back_projection(0, hgt, 0, wid), sdepth=sdepth))
             integral, u_min, v_min = whole[0], 0, 0
@@ -829,9 +898,14 @@ def _colour_evidence(
             integral = cv2.integral(back_projection(v_min, v_max, u_min, u_max), sdepth=sdepth)
         a0, a1, b0, b1 = a0 - u_min, a1 - u_min, b0 - v_min, b1 - v_min
         total = (integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]) * bp_scale
-        mean = total / area[good]
-        f = np.clip(mean / m_ref, 0.0, 1.0)
-        out[good] = 1.0 - confidence * (1.0 - np.sqrt(np.clip(1.0 - np.sqrt(f), 0.0, 1.0)))
+        mean = total / (area if all_good else area[good])
+        # np.clip as max then min (its float ufunc; mean ≥ 0 and 1 − √f are never −0): the same numbers
+        f = np.minimum(np.maximum(mean / m_ref, 0.0), 1.0)
+        d_b = 1.0 - confidence * (1.0 - np.sqrt(np.minimum(np.maximum(1.0 - np.sqrt(f), 0.0), 1.0)))
+        if all_good:
+            return d_b
+        out = np.ones(n)
+        out[good] = d_b
         return out
 
     return evidence

@@ -30,6 +30,8 @@ MIN_DEPTH = 1e-6
 #: Undistortion stops when the reprojection error is below this [px] (or after ``_UNDISTORT_MAX_ITER``).
 _UNDISTORT_EPS_PX = 1e-9
 _UNDISTORT_MAX_ITER = 50
+#: cv2.undistortPoints' stopping rule from the two above (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS = 3)
+UNDISTORT_CRITERIA = (3, _UNDISTORT_MAX_ITER, _UNDISTORT_EPS_PX)
 
 
 def camera_matrix(fx: float, fy: float, cx: float, cy: float) -> NDArray[np.float64]:
@@ -101,6 +103,21 @@ def _distort(p: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float
     return np.column_stack([xd, yd])
 
 
+_RADIAL: dict[bytes, tuple[float, float, float] | None] = {}
+
+
+def _radial_terms(d: NDArray[np.float64]) -> tuple[float, float, float] | None:
+    """(k1, k2, k3) of a checked distortion vector with no other non-zero term (tangential, rational, prism), else
+    None; remembered by vector."""
+    key = d.tobytes()
+    if key not in _RADIAL:
+        c = np.zeros(12)
+        c[: d.size] = d
+        others = c[[2, 3, 5, 6, 7, 8, 9, 10, 11]]  # p1, p2, k4-k6, s1-s4
+        _RADIAL[key] = (float(c[0]), float(c[1]), float(c[4])) if d.size and not np.any(others) else None
+    return _RADIAL[key]
+
+
 def project_points(points_cam: ArrayLike, K: ArrayLike, dist: ArrayLike | None = None) -> NDArray[np.float64]:
     """Project camera-frame points (N, 3) [m] to distorted pixels (N, 2) [px].
 
@@ -119,6 +136,25 @@ def project_checked(p: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[n
     for a caller that projects every frame with one calibration (the vision front end checks it once)."""
     ahead = p[:, 2] > MIN_DEPTH
     if ahead.all():  # the usual case (every point in front of the camera): no masking, the same arithmetic
+        radial = _radial_terms(d)
+        if radial is not None:
+            # k1, k2 (k3) only, the usual calibration: _distort's radial numerator in its order, and the terms it
+            # adds that are zero here left out (x · radial + 0 is x · radial; the denominator 1 + 0 is 1): the same
+            # pixels. Points so far off axis that r⁶ could overflow take _distort (its NaN from 0 · inf).
+            z = p[:, 2]
+            x, y = p[:, 0] / z, p[:, 1] / z  # p[:, :2] / p[:, 2:3] per column: the same quotients, contiguous
+            r2 = x * x + y * y
+            if r2.max() < 1e60:
+                k1, k2, k3 = radial
+                r4 = r2 * r2
+                f = 1.0 + k1 * r2 + k2 * r4
+                if k3 != 0.0:
+                    f = f + k3 * (r4 * r2)
+                out = np.empty((p.shape[0], 2))
+                yd = y * f
+                out[:, 0] = k[0, 0] * (x * f) + k[0, 1] * yd + k[0, 2]
+                out[:, 1] = k[1, 1] * yd + k[1, 2]
+                return out
         xy = _distort(p[:, :2] / p[:, 2:3], d)
         out = np.empty((p.shape[0], 2))
         out[:, 0] = k[0, 0] * xy[:, 0] + k[0, 1] * xy[:, 1] + k[0, 2]
@@ -158,8 +194,7 @@ def undistort_checked(px: NDArray[np.float64], k: NDArray[np.float64], d: NDArra
         return out
     import cv2
 
-    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, _UNDISTORT_MAX_ITER, _UNDISTORT_EPS_PX)
-    und = cv2.undistortPoints(px[ok].reshape(-1, 1, 2), k, d, criteria=criteria)
+    und = cv2.undistortPoints(px[ok].reshape(-1, 1, 2), k, d, criteria=UNDISTORT_CRITERIA)
     out[ok] = und.reshape(-1, 2)
     return out
 
@@ -203,6 +238,10 @@ def intersect_floor(
     with np.errstate(divide="ignore", invalid="ignore"):
         s = (floor_z - o[2]) / d[:, 2]
     hit = np.isfinite(s) & (s > 0.0)
+    if hit.all():  # every ray meets the floor ahead (the usual case): no masking, the same arithmetic
+        out = o + s[:, None] * d
+        out[:, 2] = floor_z
+        return out
     out = np.full(r.shape, np.nan)
     out[hit] = o + s[hit, None] * d[hit]
     out[hit, 2] = floor_z  # exact, not 1e-16 off
@@ -306,16 +345,26 @@ def box_silhouette_areas(
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     psi = np.asarray(yaws, dtype=np.float64).reshape(-1)
     length, width, height = size_m
-    e = np.column_stack([np.cos(psi), np.sin(psi)])
-    n = np.column_stack([-e[:, 1], e[:, 0]])
-    sa = np.array([-0.5, 0.5, 0.5, -0.5] * 2) * length
-    sb = np.array([-0.5, -0.5, 0.5, 0.5] * 2) * width
-    xy = c[:, None, :] + sa[None, :, None] * e[:, None, :] + sb[None, :, None] * n[:, None, :]  # (N, 8, 2)
-    z = np.broadcast_to(np.repeat([0.0, height], 4)[None, :, None], (len(c), 8, 1))
-    pts = np.concatenate([xy, z], axis=2).reshape(-1, 3) @ cam_T_floor.rotation.T + cam_T_floor.translation
+    e = np.empty((len(c), 2))
+    e[:, 0], e[:, 1] = np.cos(psi), np.sin(psi)
+    n = np.empty((len(c), 2))
+    n[:, 0], n[:, 1] = -e[:, 1], e[:, 0]
+    sa = _BOX_A * length
+    sb = _BOX_B * width
+    pts = np.empty((len(c), 8, 3))
+    pts[:, :, :2] = c[:, None, :] + sa[None, :, None] * e[:, None, :] + sb[None, :, None] * n[:, None, :]
+    pts[:, :4, 2], pts[:, 4:, 2] = 0.0, height  # the footprint's corners, then the top's
+    pts = pts.reshape(-1, 3) @ cam_T_floor.rotation.T + cam_T_floor.translation
     uv = project_checked(pts, K, dist).reshape(len(c), 8, 2)
     out = np.full(len(c), np.nan)
+    whole = np.isfinite(uv).all(axis=(1, 2)).tolist()
+    uv32 = uv.astype(np.float32)
     for k in range(len(c)):
-        if np.all(np.isfinite(uv[k])):
-            out[k] = float(cv2.contourArea(cv2.convexHull(uv[k].astype(np.float32))))
+        if whole[k]:
+            out[k] = float(cv2.contourArea(cv2.convexHull(uv32[k])))
     return out
+
+
+#: box_silhouette_areas' corners along and across the box (× length, × width): the footprint, then the top
+_BOX_A = np.array([-0.5, 0.5, 0.5, -0.5] * 2)
+_BOX_B = np.array([-0.5, -0.5, 0.5, 0.5] * 2)
