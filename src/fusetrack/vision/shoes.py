@@ -14,8 +14,11 @@
    (largest v: OpenCV's v points down; the paper's "v minimal" is its v-up axis), at the cell centre.
 4. T¹, T²: the lowest contact point of each of the two shoes — the middle of the lowest row of contact
    cells of each (as ``experiments.noise_model.camera_contact_table`` models it). The shoes are the two
-   largest kept regions; a single kept region is split in two at the column of cells with the fewest
-   region pixels (its interior), so both feet give a point even when the shoes touch in the image.
+   largest kept regions, or with a caller's ``pair`` test the accepted pair with the most pixels together
+   (:func:`_choose`; optionally by the boxes' whole colour, ``pair_colour_margin``); a single kept region is
+   split in two at the column of cells with the fewest region pixels (its interior), and a caller's ``both``
+   test (wide and full enough for two touching feet) says whether those are both feet
+   (:attr:`ShoeDetection.merged`; the front end uses a lone region only then).
 
 Pixels are OpenCV's ``(u, v)`` [px], u right, v down, the centre of the top-left pixel at (0, 0).
 """
