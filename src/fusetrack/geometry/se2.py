@@ -109,10 +109,15 @@ def transform_points(pose_xyt: ArrayLike, points: ArrayLike) -> NDArray[np.float
     """Apply pose ``[x, y, theta]`` to points (N, 2) [m]; returns (N, 2)."""
     x, y, t = np.asarray(pose_xyt, dtype=np.float64).reshape(3)
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    c, s = np.cos(t), np.sin(t)
+    return rotate_translate(p, x, y, np.cos(t), np.sin(t))
+
+
+def rotate_translate(p: NDArray[np.float64], x: float, y: float, cos_t: float, sin_t: float) -> NDArray[np.float64]:
+    """:func:`transform_points` of float (N, 2) points [m] with the pose's cos θ and sin θ already computed (a caller
+    that applies one fixed pose many times: the vision front end's base_link → laser)."""
     out = np.empty_like(p)
-    out[:, 0] = c * p[:, 0] - s * p[:, 1] + x
-    out[:, 1] = s * p[:, 0] + c * p[:, 1] + y
+    out[:, 0] = cos_t * p[:, 0] - sin_t * p[:, 1] + x
+    out[:, 1] = sin_t * p[:, 0] + cos_t * p[:, 1] + y
     return out
 
 

@@ -326,7 +326,17 @@ def _add_value_bins(hs_codes: NDArray[np.uint8], v: NDArray[np.uint8]) -> NDArra
 _FOLD_INDEX: dict[tuple[int, bool], NDArray[np.int64]] = {}
 #: ColourFrame._lut_u8's tables by (bins, value, scale_to_max, shape, bytes) of the table, oldest first
 _LUT_CACHE: dict[tuple, NDArray[np.uint8]] = {}
-_LUT_CACHE_SIZE = 32
+#: How many entries each of the vision stage's small caches keeps (:func:`remember`)
+CACHE_SIZE = 32
+
+
+def remember(cache: dict, key: object, value: object, size: int = CACHE_SIZE) -> None:
+    """Put ``value`` in ``cache`` under ``key``, first dropping the oldest entry when ``size`` are held (a dict keeps
+    insertion order): the vision stage's caches by a table's bytes stay small whatever the log's length. Tolerant
+    of another thread having dropped that entry already."""
+    if len(cache) >= size:
+        cache.pop(next(iter(cache)), None)
+    cache[key] = value
 
 
 class ColourFrame:
@@ -412,9 +422,7 @@ class ColourFrame:
             per_code = self._per_code(scaled.astype(np.float64), value).astype(np.float32)
             lut = np.clip(np.rint(per_code), 0, 255).astype(np.uint8)
             lut.flags.writeable = False
-            if len(_LUT_CACHE) >= _LUT_CACHE_SIZE:  # the per-frame posteriors: keep the newest only
-                _LUT_CACHE.pop(next(iter(_LUT_CACHE)), None)
-            _LUT_CACHE[key] = lut
+            remember(_LUT_CACHE, key, lut)  # the per-frame posteriors too: the newest kept only
         return lut
 
     def back_project(self, table: ArrayLike, scale_to_max: bool = True) -> NDArray[np.float32]:
@@ -534,9 +542,7 @@ def check_reference(reference: ArrayLike) -> NDArray[np.float64]:
         return ref
     if not np.all(np.isfinite(ref)) or np.any(ref < 0) or ref.max() <= 0:
         raise InputError("reference histogram: needs finite non-negative values, not all zero")
-    if len(_CHECKED) >= _LUT_CACHE_SIZE:
-        _CHECKED.pop(next(iter(_CHECKED)), None)
-    _CHECKED[key] = None
+    remember(_CHECKED, key, None)
     return ref
 
 

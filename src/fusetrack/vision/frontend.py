@@ -25,13 +25,12 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from fusetrack.errors import InputError
 from fusetrack.filters.base import CAMERA, ColourEvidence, RangeBearing
-from fusetrack.geometry.se2 import Pose2D, rotation_matrix, wrap_angle
+from fusetrack.geometry.se2 import Pose2D, rotate_translate, rotation_matrix, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import Detection
-from fusetrack.vision.colour import ColourFrame, back_project, check_image
+from fusetrack.vision.colour import ColourFrame, back_project, check_image, remember
 from fusetrack.vision.projection import (
-    UNDISTORT_CRITERIA,
     box_silhouette_areas,
     check_intrinsics,
     intersect_floor,
@@ -332,8 +331,6 @@ class VisionFrontEnd:
     ) -> None:
         self.config = config or VisionConfig()
         self.K, self.D = check_intrinsics(camera_info.K, camera_info.D)
-        # undistort_checked's choice, made once: a lens model with a non-zero term takes cv2.undistortPoints
-        self._lens = bool(self.D.size and self.D.any())
         self.width, self.height = int(camera_info.width), int(camera_info.height)
         self.base_T_camera = base_T_camera_optical
         self._camera_origin = tuple(float(x) for x in base_T_camera_optical.translation)  # (3,) [m], base_link
@@ -342,7 +339,7 @@ class VisionFrontEnd:
         self._camera_forward = axis / max(float(np.hypot(axis[0], axis[1])), 1e-12)
         self.laser_in_base = laser_in_base
         self._base_to_laser = laser_in_base.inverse()
-        # its transform_points' terms (x, y, cos θ, sin θ), made once: _to_laser does its arithmetic on them
+        # its transform_points' terms (x, y, cos θ, sin θ), made once (_to_laser)
         x, y, t = np.asarray(self._base_to_laser.as_array(), dtype=np.float64).reshape(3)
         self._to_laser_terms = (x, y, np.cos(t), np.sin(t))
         self._camera_T_base = base_T_camera_optical.inverse()
@@ -382,11 +379,7 @@ class VisionFrontEnd:
     def _to_laser(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
         """base_link points (N, 2) float [m] → the laser frame: ``self._base_to_laser.transform_points(p)``, its
         arithmetic on the terms made at construction."""
-        x, y, c, s = self._to_laser_terms
-        out = np.empty_like(p)
-        out[:, 0] = c * p[:, 0] - s * p[:, 1] + x
-        out[:, 1] = s * p[:, 0] + c * p[:, 1] + y
-        return out
+        return rotate_translate(p, *self._to_laser_terms)
 
     def _midpoint_z(
         self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
@@ -581,17 +574,7 @@ class VisionFrontEnd:
         u0, v0, w, hgt = region.bbox
         uc = u0 + 0.5 * (w - 1)
         # both rays from one undistortion; the bottom one cut with the floor z = 0 (base_link)
-        px = np.array([[uc, v0 + hgt - 0.5], [uc, v0 - 0.5]])
-        if self._lens:  # rays_checked's steps for two finite pixels through a lens, without its checks
-            import cv2
-
-            rays = np.empty((2, 3))
-            rays[:, :2] = cv2.undistortPoints(px.reshape(-1, 1, 2), self.K, self.D,
-                                              criteria=UNDISTORT_CRITERIA).reshape(-1, 2)
-            rays[:, 2] = 1.0
-            rays /= np.sqrt(np.add.reduce(rays * rays, axis=1, keepdims=True))
-        else:
-            rays = rays_checked(px, self.K, self.D)
+        rays = rays_checked(np.array([[uc, v0 + hgt - 0.5], [uc, v0 - 0.5]]), self.K, self.D)
         (dx, dy, dz), (rx, ry, rz) = (rays @ self.base_T_camera.rotation.T).tolist()  # down, up; floats from here
         ox, oy, oz = self._camera_origin
         if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dz) and dz < -1e-12):
@@ -770,9 +753,7 @@ def _expected_backprojection(reference: NDArray[np.float64]) -> float:
     if m is None:
         q = reference / reference.sum()
         m = float(np.sum(q * q) / q.max())
-        if len(_EXPECTED) >= 32:
-            _EXPECTED.pop(next(iter(_EXPECTED)), None)
-        _EXPECTED[key] = m
+        remember(_EXPECTED, key, m)
     return m
 
 
