@@ -144,6 +144,7 @@ class VisionConfig(BaseModel):
     # where the heading lags (NEES 31 → 2.4, tests/test_tracker_heading.py), but Fig. 8 mixed: steps ≥ 12 cm 6
     # against 5 on seeds 0-4 and 4 against 2 on seeds 10-14 (0 against 3 on 5-9): off (docs/experiments.md).
     tracker_heading_spread: bool = False
+    # The farthest a tracker's track may be from Z_C for its heading to be used (tracker_heading above) [m]
     walking_track_gate_m: float = Field(0.4, gt=0)
 
 
