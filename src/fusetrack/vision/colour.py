@@ -174,8 +174,7 @@ def bhattacharyya_to(q: ArrayLike) -> Callable[[ArrayLike], float]:
     """``p ↦ bhattacharyya(p, q)`` for many histograms ``p`` against one ``q``: ``q`` normalised once, then the same
     arithmetic as :func:`fusetrack.tracking.association.bhattacharyya_distance` (the same numbers, tested)."""
     b = np.asarray(q, dtype=np.float64).ravel()
-    sb = b.sum()
-    qn = np.clip(b / sb, 0.0, None) if sb > 0.0 else None
+    qn = normalised_reference(b)
 
     def distance(p: ArrayLike) -> float:
         a = np.asarray(p, dtype=np.float64).ravel()
@@ -190,6 +189,14 @@ def bhattacharyya_to(q: ArrayLike) -> Callable[[ArrayLike], float]:
         return math.sqrt(max(0.0, 1.0 - min(bc, 1.0)))
 
     return distance
+
+
+def normalised_reference(q: ArrayLike) -> NDArray[np.float64] | None:
+    """``q`` flattened (n,) float64 as :func:`bhattacharyya_to` compares with it: over its sum, negatives to 0;
+    None when it sums to 0 or less (every distance then 1)."""
+    b = np.asarray(q, dtype=np.float64).ravel()
+    sb = b.sum()
+    return np.clip(b / sb, 0.0, None) if sb > 0.0 else None
 
 
 def reference_from_regions(

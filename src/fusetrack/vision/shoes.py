@@ -41,6 +41,7 @@ from fusetrack.vision.colour import (
     check_reference,
     colour_confidence,
     colour_histogram,
+    normalised_reference,
     shoe_posterior,
 )
 
@@ -230,6 +231,7 @@ def _find(
     # every pixel), each filled and cut back to the binary (holes stay holes); the largest max_candidates of
     # min_area_px or more (a textured floor can give hundreds of specks; each candidate costs a histogram).
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    stats = _region_stats(frame, value, binary, target, distance_to_target, cfg.min_area_px)
     rough = sorted(((cv2.contourArea(c), i) for i, c in enumerate(contours)), reverse=True)
     out: list[ShoeRegion] = []
     for _, i in rough[: 2 * cfg.max_candidates]:
@@ -238,14 +240,9 @@ def _find(
             continue
         fill = np.zeros((h, w), np.uint8)
         cv2.drawContours(fill, (contours[i],), 0, 1, -1, offset=(-u0, -v0))  # this one alone: not all N converted
-        sub = cv2.bitwise_and(fill, binary[v0 : v0 + h, u0 : u0 + w])
-        area = cv2.countNonZero(sub)
+        sub, area, centroid, hist, dist = stats(fill, (u0, v0, w, h))
         if area < cfg.min_area_px:
             continue
-        m = cv2.moments(sub, binaryImage=True)  # the centroid: first moments / area, exact sums of pixel indices
-        centroid = np.array([u0 + m["m10"] / m["m00"], v0 + m["m01"] / m["m00"]])
-        hist = frame.histogram(value, sub, (u0, v0, w, h))
-        dist = distance_to_target(hist)
         region = ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist)
         near = dist < cfg.max_colour_distance
         whole_dist: float | None = None
@@ -269,6 +266,55 @@ def _find(
             break
     out.sort(key=lambda r: -r.area)
     return out, target / target.sum(), confidence, frame
+
+
+def _region_stats(
+    frame: ColourFrame,
+    value: bool,
+    binary: NDArray[np.uint8],
+    target: NDArray[np.float64],
+    distance_to_target: Callable[[ArrayLike], float],
+    min_area: int,
+) -> Callable[[NDArray[np.uint8], tuple[int, int, int, int]], tuple]:
+    """``f(fill, bbox)`` → (mask, area, centroid, histogram, D_B) of a candidate: ``fill`` (h, w) uint8 its filled
+    contour in its box ``bbox`` (u0, v0, w, h) [px], the mask that AND ``binary`` (H, W) (``fill`` itself, changed),
+    its pixel count, centroid (2,) (u, v) [px], histogram (``target``'s shape, sum 1) and D_B to ``target``; the
+    last three None when the count is below ``min_area``. One compiled pass (:func:`fusetrack.vision._kernels.
+    region_stats`) on the frame's codes; without codes (more than 8 bins) OpenCV's calls, as the kernel is tested
+    against."""
+    import cv2
+
+    codes = frame._codes_for(value)
+    if codes is None:
+
+        def by_opencv(fill: NDArray[np.uint8], bbox: tuple[int, int, int, int]) -> tuple:
+            u0, v0, w, h = bbox
+            sub = cv2.bitwise_and(fill, binary[v0 : v0 + h, u0 : u0 + w])
+            area = cv2.countNonZero(sub)
+            if area < min_area:
+                return sub, area, None, None, None
+            m = cv2.moments(sub, binaryImage=True)  # the centroid: first moments / area, exact sums of indices
+            centroid = np.array([u0 + m["m10"] / m["m00"], v0 + m["m01"] / m["m00"]])
+            hist = frame.histogram(value, sub, bbox)
+            return sub, area, centroid, hist, distance_to_target(hist)
+
+        return by_opencv
+    from fusetrack.vision._kernels import kernels
+
+    kernel, fold = kernels().region_stats, frame._fold_index(value)
+    qn = normalised_reference(target)
+    qn = np.zeros(0) if qn is None else qn
+    shape = target.shape
+
+    def compiled(fill: NDArray[np.uint8], bbox: tuple[int, int, int, int]) -> tuple:
+        u0, v0 = bbox[0], bbox[1]
+        hist = np.empty(target.size)
+        area, sx, sy, dist = kernel(fill, binary, codes, u0, v0, fold, qn, hist)
+        if area < min_area:
+            return fill, area, None, None, None
+        return fill, area, np.array([u0 + sx / area, v0 + sy / area]), hist.reshape(shape), dist
+
+    return compiled
 
 
 def _local_share(binary: NDArray[np.uint8], bbox: tuple[int, int, int, int], margin: float) -> float:

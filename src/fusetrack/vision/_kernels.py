@@ -1,0 +1,112 @@
+"""The vision front end's numba kernels, compiled on first use (:func:`kernels`, the project's one loader).
+
+Written as plain Python (readable, and tested against the numpy and OpenCV operations they replace, in
+``tests/test_vision_kernels.py``) and compiled by :func:`fusetrack._jit.jit_kernels` (cached on disk by numba).
+This module imports numba when it is imported: only the vision modules' own loaders do, on first use.
+Each one does in one pass what a chain of small numpy and OpenCV calls did, with the same numbers:
+
+* :func:`region_stats` — a candidate region's mask (its filled contour AND the shoe-pixel map), pixel count,
+  first moments, colour histogram and Bhattacharyya distance to the reference (``vision.shoes._find``'s
+  ``cv2.bitwise_and``, ``cv2.countNonZero``, ``cv2.moments``, ``ColourFrame.histogram`` and
+  ``colour.bhattacharyya_to``).
+
+Floating-point sums follow numpy's own order (:func:`_pairwise_sum`, numpy's pairwise summation), and integer
+counts are exact, so the results are bit-identical to the operations replaced.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from types import SimpleNamespace
+
+import numba
+import numpy as np
+
+from fusetrack._jit import jit_kernels
+
+#: numpy's pairwise summation block: below it, 8 interleaved accumulators (numpy's ``PW_BLOCKSIZE``)
+_PW_BLOCKSIZE = 128
+
+
+def _pairwise_sum(a, n):  # noqa: ANN001, ANN201 - numba helper, compiled inline below
+    """``a[:n].sum()`` of a contiguous float64 array in numpy's order, for n ≤ 128 (numpy's pairwise summation
+    below its block size: sequential for n < 8, else 8 accumulators over strides of 8, combined as
+    ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), then the n mod 8 rest added in order)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[0], a[1], a[2], a[3]
+    r4, r5, r6, r7 = a[4], a[5], a[6], a[7]
+    m = n - n % 8
+    for i in range(8, m, 8):
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(m, n):
+        res += a[i]
+    return res
+
+
+_pairwise_sum = numba.njit(inline="always", error_model="numpy")(_pairwise_sum)
+
+
+def region_stats(fill, binary, codes, u0, v0, fold_index, qn, hist):  # noqa: ANN001, ANN201 - numba kernel
+    """One candidate region's statistics in one pass over its box.
+
+    ``fill`` (h, w) uint8: the region's filled contour (0 / 1), set here to itself AND ``binary`` (H, W) uint8
+    (the shoe-pixel map, 0 / 1) at the box's corner (``u0``, ``v0``) [px]: the region's mask. ``codes`` (H, W)
+    uint8 the frame's colour codes (``ColourFrame``), ``fold_index`` (256,) int64 each code's flat bin,
+    ``qn`` (n,) float64 the normalised reference (empty: none, distance 1), ``hist`` (n,) float64, written: the
+    region's histogram (sum 1). Returns (pixel count, Σ x, Σ y over the mask, x and y from the box's corner
+    [px], D_B to the reference [0, 1]).
+    """
+    h, w = fill.shape
+    n = hist.shape[0]
+    counts = np.zeros(256, np.int64)
+    area = 0
+    sx = 0
+    sy = 0
+    for y in range(h):
+        sy_row = 0
+        for x in range(w):
+            if fill[y, x] != 0 and binary[v0 + y, u0 + x] != 0:
+                fill[y, x] = 1
+                area += 1
+                sy_row += 1
+                sx += x
+                counts[codes[v0 + y, u0 + x]] += 1
+            else:
+                fill[y, x] = 0
+        sy += sy_row * y
+    # ColourFrame._fold_counts: each code's count into its bin, over the total (integers: exact sums)
+    acc = np.zeros(n, np.float64)
+    for c in range(256):
+        acc[fold_index[c]] += counts[c]
+    total = _pairwise_sum(acc, n)
+    for k in range(n):
+        hist[k] = acc[k] / total if total > 0 else acc[k]
+    # colour.bhattacharyya_to's distance, its operations in numpy's order
+    sa = _pairwise_sum(hist, n)
+    if qn.shape[0] != n or sa <= 0.0:
+        return area, sx, sy, 1.0
+    terms = np.empty(n, np.float64)
+    for k in range(n):
+        terms[k] = math.sqrt(max(hist[k] / sa, 0.0) * qn[k])
+    bc = _pairwise_sum(terms, n)
+    return area, sx, sy, math.sqrt(max(0.0, 1.0 - min(bc, 1.0)))
+
+
+@functools.cache
+def kernels() -> SimpleNamespace:
+    """The vision front end's compiled kernels, on first use (numba's disk cache makes a later process's load take
+    milliseconds)."""
+    return jit_kernels("the vision front end", region_stats=region_stats)
