@@ -5,6 +5,9 @@ Written as plain Python (readable, and tested against the numpy and OpenCV opera
 This module imports numba when it is imported: only the vision modules' own loaders do, on first use.
 Each one does in one pass what a chain of small numpy and OpenCV calls did, with the same numbers:
 
+* :func:`frame_codes` — a frame's colour codes from its HSV pixels and the counts of its image histogram
+  (``ColourFrame``'s ``cv2.calcBackProject`` of the H-S codes, V's bins added by ``cv2.addWeighted``, and the
+  ``cv2.calcHist`` of every other pixel);
 * :func:`region_stats` — a candidate region's mask (its filled contour AND the shoe-pixel map), pixel count,
   first moments, colour histogram and Bhattacharyya distance to the reference (``vision.shoes._find``'s
   ``cv2.bitwise_and``, ``cv2.countNonZero``, ``cv2.moments``, ``ColourFrame.histogram`` and
@@ -105,8 +108,25 @@ def region_stats(fill, binary, codes, u0, v0, fold_index, qn, hist):  # noqa: AN
     return area, sx, sy, math.sqrt(max(0.0, 1.0 - min(bc, 1.0)))
 
 
+def frame_codes(hsv, pair_codes, value_bins, codes, counts):  # noqa: ANN001, ANN201 - numba kernel
+    """Every pixel's colour code and the codes' counts over every other pixel of every other row.
+
+    ``hsv`` (H, W, 3) uint8 OpenCV HSV; ``pair_codes`` (256, 256) uint8 the H-S code of each (H, S) pair (what
+    ``cv2.calcBackProject`` of the code table writes for it, out-of-range H included); ``value_bins`` (256,) uint8
+    each V's bin. Writes ``codes`` (H, W) uint8 ``pair_codes[h, s] + value_bins[v]`` and adds to ``counts`` (256,)
+    int64 the codes at even rows and columns (``ColourFrame.image_histogram``'s pixels, ``codes[::2, ::2]``).
+    """
+    hgt, wid = codes.shape
+    for y in range(hgt):
+        for x in range(wid):
+            codes[y, x] = pair_codes[hsv[y, x, 0], hsv[y, x, 1]] + value_bins[hsv[y, x, 2]]
+    for y in range(0, hgt, 2):
+        for x in range(0, wid, 2):
+            counts[codes[y, x]] += 1
+
+
 @functools.cache
 def kernels() -> SimpleNamespace:
     """The vision front end's compiled kernels, on first use (numba's disk cache makes a later process's load take
     milliseconds)."""
-    return jit_kernels("the vision front end", region_stats=region_stats)
+    return jit_kernels("the vision front end", region_stats=region_stats, frame_codes=frame_codes)

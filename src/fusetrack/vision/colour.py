@@ -307,29 +307,26 @@ def _code_tables(bins: int) -> tuple[NDArray[np.float32], NDArray[np.uint8], NDA
 
 
 _CODE_TABLES: dict[int, tuple] = {}
-_V_SCALE = 1.0 / (256 // VALUE_BINS)  # V → its bin as V / 64 − 0.5 + 1/128, rounded (see _add_value_bins)
-_V_SHIFT = -0.5 + 0.5 * _V_SCALE
-_WEIGHTED_EXACT: list[bool] = []
+#: _pair_codes' tables by bins: (256, 256) uint8 the H-S code of every (H, S) pair
+_PAIR_CODES: dict[int, NDArray[np.uint8]] = {}
 
 
-def _add_value_bins(hs_codes: NDArray[np.uint8], v: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    """``hs_codes + V bin`` (H, W) uint8 from the H-S codes (multiples of VALUE_BINS) and the V channel.
-
-    One ``cv2.addWeighted``, ``round(code + V/64 − 0.5 + 1/128)``: V/64 − 0.5 + 1/128 is at least 1/128 from a
-    half-integer, so the rounding gives ⌊V/64⌋ exactly (2.5× faster than a ``cv2.LUT`` of V and an add). Checked
-    once against OpenCV's own V binning over every (code, V) pair; if this build rounds otherwise, the LUT is used.
-    """
+def _pair_codes(bins: int) -> NDArray[np.uint8]:
+    """(256, 256) uint8: the H-S code ``(h·m + s)·VALUE_BINS`` of every (H, S) byte pair, as ``cv2.calcBackProject``
+    of :func:`_code_tables`' table writes it for a pixel of those H and S (its own binning and its 0 for an H out of
+    [0, 180): read back from OpenCV, so the frame's codes are OpenCV's by construction). Made once per bins."""
     import cv2
 
-    v_bin = _code_tables(2)[1] if not _WEIGHTED_EXACT or not _WEIGHTED_EXACT[0] else None
-    if not _WEIGHTED_EXACT:
-        codes = np.repeat((np.arange(64, dtype=np.uint8) * VALUE_BINS)[:, None], 256, axis=1)
-        values = np.repeat(np.arange(256, dtype=np.uint8)[None, :], 64, axis=0)
-        got = cv2.addWeighted(codes, 1.0, values, _V_SCALE, _V_SHIFT)
-        _WEIGHTED_EXACT.append(bool(np.array_equal(got, codes + v_bin[values])))
-    if _WEIGHTED_EXACT[0]:
-        return cv2.addWeighted(hs_codes, 1.0, v, _V_SCALE, _V_SHIFT)
-    return cv2.add(hs_codes, cv2.LUT(v, v_bin))
+    table = _PAIR_CODES.get(bins)
+    if table is None:
+        h, s = np.meshgrid(np.arange(256, dtype=np.uint8), np.arange(256, dtype=np.uint8), indexing="ij")
+        pairs = np.stack([h, s, np.zeros_like(h)], axis=-1)
+        table = cv2.calcBackProject([pairs], [0, 1], _CODE_TABLES[bins][0], [*H_RANGE, *S_RANGE], 1.0)
+        table.flags.writeable = False
+        _PAIR_CODES[bins] = table
+    return table
+
+
 _FOLD_INDEX: dict[tuple[int, bool], NDArray[np.int64]] = {}
 #: ColourFrame._lut_u8's tables by (bins, value, scale_to_max, shape, bytes) of the table, oldest first
 _LUT_CACHE: dict[tuple, NDArray[np.uint8]] = {}
@@ -350,9 +347,10 @@ class ColourFrame:
     """One image's colours, computed once and shared by the shoe detector and the colour evidence.
 
     ``ColourFrame(image, bins)``: ``image`` BGR (H, W, 3) uint8 (or a :class:`fusetrack.messages.Image`),
-    ``bins`` m. One ``cv2.cvtColor`` to HSV and one ``cv2.calcBackProject`` give every pixel its H-S code
-    ``(h·m + s)·VALUE_BINS``, and its V bin added on the first use of value bins, its colour code
-    ``(h·m + s)·VALUE_BINS + v`` (uint8: its H, S and V bins as OpenCV bins them, m² · VALUE_BINS ≤ 256 codes). Then
+    ``bins`` m. One ``cv2.cvtColor`` to HSV and one compiled pass (:func:`fusetrack.vision._kernels.frame_codes`)
+    give every pixel its colour code ``(h·m + s)·VALUE_BINS + v`` (uint8: its H, S and V bins as OpenCV bins them,
+    read back from ``cv2.calcBackProject``; m² · VALUE_BINS ≤ 256 codes), and its H-S code ``(h·m + s)·VALUE_BINS``
+    the same without the V bin. Then
     a back-projection of any table is one ``cv2.LUT`` (per code the value ``cv2.calcBackProject`` gives that bin),
     and a region's histogram one 256-bin ``cv2.calcHist`` of its codes, folded: the same numbers as
     :func:`back_project` and :func:`colour_histogram` on the image, at a fraction of their cost (tested against
@@ -363,7 +361,6 @@ class ColourFrame:
     """
 
     def __init__(self, image: object, bins: int = DEFAULT_BINS) -> None:
-        import cv2
 
         self.bins = _check_bins(bins)
         self.hsv = to_hsv(image)
@@ -373,22 +370,33 @@ class ColourFrame:
         self._image_hist: dict[bool, NDArray[np.float64]] = {}
         #: per-frame results of the detector's colour model (vision.shoes.likelihood_table), by reference and setting
         self._likelihood: dict[tuple, tuple[NDArray[np.float64], float, float]] = {}
-        #: (H, W) uint8 H-S codes ``(h·m + s)·VALUE_BINS`` (V bin 0); None on the fallback (more than 8 bins)
-        self.hs_codes: NDArray[np.uint8] | None = None
+        self._hs_codes: NDArray[np.uint8] | None = None
+        #: (256, 1) float32 the counts of the codes of every other pixel of every other row (image_histogram's)
+        self._code_counts: NDArray[np.float32] | None = None
         if self.bins * self.bins * VALUE_BINS <= 256:
             if self.bins not in _CODE_TABLES:
                 _CODE_TABLES[self.bins] = _code_tables(self.bins)
-            table = _CODE_TABLES[self.bins][0]
-            self.hs_codes = cv2.calcBackProject([self.hsv], [0, 1], table, [*H_RANGE, *S_RANGE], 1.0)
+            # one compiled pass (vision._kernels.frame_codes): each pixel's H-S code (the cv2.calcBackProject of the
+            # code table, read back per (H, S) pair) plus its V bin, and the counts of the image histogram's pixels
+            from fusetrack.vision._kernels import kernels
+
+            codes = np.empty(self.shape, np.uint8)
+            counts = np.zeros(256, np.int64)
+            kernels().frame_codes(self.hsv, _pair_codes(self.bins), _CODE_TABLES[self.bins][1], codes, counts)
+            self._codes = codes
+            self._code_counts = counts.astype(np.float32).reshape(256, 1)  # as cv2.calcHist gives them
+
+    @property
+    def hs_codes(self) -> NDArray[np.uint8] | None:
+        """(H, W) uint8 the H-S codes ``(h·m + s)·VALUE_BINS`` (V bin 0: the codes without their V bin, the low bits;
+        made on first use); None on the fallback (more than 8 bins)."""
+        if self._hs_codes is None and self._codes is not None:
+            self._hs_codes = self._codes & np.uint8(256 - VALUE_BINS)  # VALUE_BINS is a power of two
+        return self._hs_codes
 
     @property
     def codes(self) -> NDArray[np.uint8] | None:
-        """(H, W) uint8 the full codes ``(h·m + s)·VALUE_BINS + v`` (made on first use: only value-bin tables and
-        histograms need V); None on the fallback."""
-        import cv2
-
-        if self._codes is None and self.hs_codes is not None:
-            self._codes = _add_value_bins(self.hs_codes, cv2.extractChannel(self.hsv, 2))
+        """(H, W) uint8 the full codes ``(h·m + s)·VALUE_BINS + v``; None on the fallback."""
         return self._codes
 
     def _codes_for(self, value: bool) -> NDArray[np.uint8] | None:
@@ -524,16 +532,13 @@ class ColourFrame:
     def image_histogram(self, value: bool) -> NDArray[np.float64]:
         """The histogram of every other pixel of every other row (the image's colour distribution, the
         background model of :func:`fusetrack.vision.shoes.likelihood_table`); made once per frame."""
-        import cv2
 
         if value not in self._image_hist:
-            codes = self._codes_for(value)
-            if codes is None:
+            if self._codes is None:
                 src = self.achromatic if value else self.hsv
                 hist = colour_histogram(np.ascontiguousarray(src[::2, ::2]), None, self.bins, value, prepared=value)
-            else:
-                small = np.ascontiguousarray(codes[::2, ::2])
-                hist = self._fold_counts(cv2.calcHist([small], [0], None, [256], [0.0, 256.0]), value)
+            else:  # the counts of codes[::2, ::2], made with the codes (the H-S histogram folds the same codes)
+                hist = self._fold_counts(self._code_counts, value)
             self._image_hist[value] = hist
         return self._image_hist[value]
 
