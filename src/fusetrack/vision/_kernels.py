@@ -8,6 +8,8 @@ Each one does in one pass what a chain of small numpy and OpenCV calls did, with
 * :func:`frame_codes` — a frame's colour codes from its HSV pixels and the counts of its image histogram
   (``ColourFrame``'s ``cv2.calcBackProject`` of the H-S codes, V's bins added by ``cv2.addWeighted``, and the
   ``cv2.calcHist`` of every other pixel);
+* :func:`evidence_boxes`, :func:`evidence_values` — the colour evidence's boxes from their projected corners, and
+  each box's D_B from the integral image (``vision.frontend._colour_evidence``'s numpy arithmetic per box);
 * :func:`region_stats` — a candidate region's mask (its filled contour AND the shoe-pixel map), pixel count,
   first moments, colour histogram and Bhattacharyya distance to the reference (``vision.shoes._find``'s
   ``cv2.bitwise_and``, ``cv2.countNonZero``, ``cv2.moments``, ``ColourFrame.histogram`` and
@@ -125,8 +127,68 @@ def frame_codes(hsv, pair_codes, value_bins, codes, counts):  # noqa: ANN001, AN
             counts[codes[y, x]] += 1
 
 
+def evidence_boxes(uv, wid, hgt, min_visible, edges, good):  # noqa: ANN001, ANN201 - numba kernel
+    """The colour evidence's boxes (``vision.frontend._colour_evidence``): each position's 8 projected corners
+    ``uv`` (n, 8, 2) [px] (NaN: behind the camera) → its bounding box's pixel edges ``edges`` (n, 4) int64
+    (u_lo, v_lo, u_hi, v_hi: ⌊bound + 0.5⌋ clipped to [0, ``wid``] and [0, ``hgt``]), written, and ``good`` (n,)
+    bool, written: every corner finite, the clipped box not empty and at least ``min_visible`` of the whole box's
+    area. Returns (number of good boxes, u_lo min, v_lo min, u_hi max, v_hi max over them; 0s when none)."""
+    n = uv.shape[0]
+    n_good = 0
+    u_min, v_min, u_max, v_max = wid, hgt, 0, 0
+    for i in range(n):
+        finite = True
+        for j in range(8):
+            if not (math.isfinite(uv[i, j, 0]) and math.isfinite(uv[i, j, 1])):
+                finite = False
+        good[i] = False
+        edges[i, 0] = edges[i, 1] = edges[i, 2] = edges[i, 3] = 0
+        if not finite:
+            continue
+        lo_u, lo_v, hi_u, hi_v = uv[i, 0, 0], uv[i, 0, 1], uv[i, 0, 0], uv[i, 0, 1]
+        for j in range(1, 8):
+            lo_u = min(lo_u, uv[i, j, 0])
+            lo_v = min(lo_v, uv[i, j, 1])
+            hi_u = max(hi_u, uv[i, j, 0])
+            hi_v = max(hi_v, uv[i, j, 1])
+        full = (hi_u - lo_u) * (hi_v - lo_v)
+        a0 = int(min(max(np.floor(lo_u + 0.5), 0.0), float(wid)))  # np.clip's max then min, as before
+        b0 = int(min(max(np.floor(lo_v + 0.5), 0.0), float(hgt)))
+        a1 = int(min(max(np.floor(hi_u + 0.5), 0.0), float(wid)))
+        b1 = int(min(max(np.floor(hi_v + 0.5), 0.0), float(hgt)))
+        edges[i, 0], edges[i, 1], edges[i, 2], edges[i, 3] = a0, b0, a1, b1
+        area = (a1 - a0) * (b1 - b0)
+        if area > 0 and area >= min_visible * full:
+            good[i] = True
+            n_good += 1
+            u_min, v_min = min(u_min, a0), min(v_min, b0)
+            u_max, v_max = max(u_max, a1), max(v_max, b1)
+    if n_good == 0:
+        return 0, 0, 0, 0, 0
+    return n_good, u_min, v_min, u_max, v_max
+
+
+def evidence_values(integral, u_min, v_min, edges, good, scale, m_ref, confidence, out):  # noqa: ANN001, ANN201
+    """The colour evidence's D_B per box (``vision.frontend._colour_evidence``): ``integral`` (h + 1, w + 1) of the
+    back-projection (``cv2.integral``; int32 of its 0-255 integers, or float64) whose corner is the image's
+    (``u_min``, ``v_min``) [px]; ``edges`` (n, 4) and ``good`` (n,) of :func:`evidence_boxes`; ``scale`` the
+    back-projection's per count (1/255, or 1), ``m_ref`` the reference's expected back-projection, ``confidence``
+    the image's colour confidence. Writes ``out`` (n,): 1 − c (1 − √(1 − √f)) with f the box's mean back-projection
+    over ``m_ref``, clipped to [0, 1]; 1 for a box not good."""
+    for i in range(edges.shape[0]):
+        if not good[i]:
+            out[i] = 1.0
+            continue
+        a0, b0, a1, b1 = edges[i, 0] - u_min, edges[i, 1] - v_min, edges[i, 2] - u_min, edges[i, 3] - v_min
+        total = (integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]) * scale
+        mean = total / ((a1 - a0) * (b1 - b0))
+        f = min(max(mean / m_ref, 0.0), 1.0)
+        out[i] = 1.0 - confidence * (1.0 - math.sqrt(min(max(1.0 - math.sqrt(f), 0.0), 1.0)))
+
+
 @functools.cache
 def kernels() -> SimpleNamespace:
     """The vision front end's compiled kernels, on first use (numba's disk cache makes a later process's load take
     milliseconds)."""
-    return jit_kernels("the vision front end", region_stats=region_stats, frame_codes=frame_codes)
+    return jit_kernels("the vision front end", region_stats=region_stats, frame_codes=frame_codes,
+                       evidence_boxes=evidence_boxes, evidence_values=evidence_values)

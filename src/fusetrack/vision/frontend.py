@@ -806,6 +806,8 @@ def _colour_evidence(
     """:func:`colour_evidence` on a frame, with ``k``, ``d`` checked."""
     import cv2
 
+    from fusetrack.vision._kernels import kernels  # numba, imported on first use
+
     ref = np.asarray(reference, dtype=np.float64)
     # computed per call where the boxes are, not over the whole image; as calcBackProject's integers (scale 1/255)
     back_projection, bp_scale, sdepth = frame.counts_projector(ref)
@@ -826,7 +828,7 @@ def _colour_evidence(
     calls: list[None] = []  # one per call that reached the integral
     rotation, translation = cam_T_world.rotation, cam_T_world.translation
     offsets = corners @ rotation.T  # (8, 3) the corners' offsets from their position, camera axes [m]
-    limits = np.array([wid, hgt, wid, hgt], dtype=np.float64)  # the clip of (u_lo, v_lo, u_hi, v_hi) [px]
+    kern = kernels()  # compiled on first use
 
     def evidence(positions: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
@@ -837,40 +839,17 @@ def _colour_evidence(
         # both rotated once (R (p + c) + t = (R p + t) + R c), then projected in one call.
         cam = (p @ rotation[:, :2].T + translation)[:, None, :] + offsets[None, :, :]  # (n, 8, 3)
         uv = project_checked(cam.reshape(-1, 3), k, d).reshape(n, 8, 2)
-        finite = np.isfinite(uv)
-        every = bool(finite.all())  # the usual case: every corner in front of the camera, no row masked
-        ok = True if every else finite.all(axis=(1, 2))
-        if not every:
-            uv = np.where(finite, uv, 0.0)  # rows with a corner behind the camera are dropped (ok False)
-        # (n, 2) each: the box's (u, v) bounds [px]; uv.min(axis=1), uv.max(axis=1) as three halvings (exact, and
-        # 10x faster than numpy's reduction over the middle axis of (n, 8, 2))
-        lo = np.minimum(uv[:, :4], uv[:, 4:])
-        lo = np.minimum(lo[:, :2], lo[:, 2:])
-        lo = np.minimum(lo[:, 0], lo[:, 1])
-        hi = np.maximum(uv[:, :4], uv[:, 4:])
-        hi = np.maximum(hi[:, :2], hi[:, 2:])
-        hi = np.maximum(hi[:, 0], hi[:, 1])
-        span = hi - lo
-        full = span[:, 0] * span[:, 1]
-        # Pixel-edge bounds of the box (pixel centres at integers), clipped to the image; NaN rows → empty.
-        bounds = np.hstack([lo, hi])  # (n, 4): u_lo, v_lo, u_hi, v_hi
-        if not every:
-            full = np.where(ok, full, 0.0)
-            bounds = np.where(ok[:, None], bounds, 0.0)
-        # np.clip's own ufunc on floats is max then min (the bounds are finite, never −0): the same numbers
-        edges = np.minimum(np.maximum(np.floor(bounds + 0.5), 0.0), limits).astype(np.int64)
-        a0, b0, a1, b1 = edges.T
-        area = (a1 - a0) * (b1 - b0)
-        good = ok & (area > 0) & (area >= cfg.evidence_min_visible * full)
-        all_good = bool(good.all())
-        if not all_good and not good.any():
+        # Each box's pixel-edge bounds (pixel centres at integers; ⌊bound + 0.5⌋ clipped to the image), whether
+        # it is good (every corner in front of the camera, enough of it inside), and the good boxes' span: one
+        # compiled pass (vision._kernels.evidence_boxes)
+        edges = np.empty((n, 4), np.int64)
+        good = np.empty(n, np.bool_)
+        n_good, u_min, v_min, u_max, v_max = kern.evidence_boxes(uv, wid, hgt, cfg.evidence_min_visible, edges, good)
+        if n_good == 0:
             return np.ones(n)
-        if not all_good:
-            a0, a1, b0, b1 = a0[good], a1[good], b0[good], b1[good]
         # The integral image (the back-projection's integers summed in int32: exact sums, whatever the span) of the
         # boxes' span only, or of the whole image, made once, when they span most of it and this is not the first
         # call (a single call, the pipeline's once a frame, needs the span alone; the sums are the same integers).
-        u_min, v_min, u_max, v_max = int(a0.min()), int(b0.min()), int(a1.max()), int(b1.max())
         calls.append(None)
         if (whole or len(calls) > 1) and (u_max - u_min) * (v_max - v_min) > 0.5 * hgt * wid:
             if not whole:
@@ -878,16 +857,9 @@ def _colour_evidence(
             integral, u_min, v_min = whole[0], 0, 0
         else:
             integral = cv2.integral(back_projection(v_min, v_max, u_min, u_max), sdepth=sdepth)
-        a0, a1, b0, b1 = a0 - u_min, a1 - u_min, b0 - v_min, b1 - v_min
-        total = (integral[b1, a1] - integral[b0, a1] - integral[b1, a0] + integral[b0, a0]) * bp_scale
-        mean = total / (area if all_good else area[good])
-        # np.clip as max then min (its float ufunc; mean ≥ 0 and 1 − √f are never −0): the same numbers
-        f = np.minimum(np.maximum(mean / m_ref, 0.0), 1.0)
-        d_b = 1.0 - confidence * (1.0 - np.sqrt(np.minimum(np.maximum(1.0 - np.sqrt(f), 0.0), 1.0)))
-        if all_good:
-            return d_b
-        out = np.ones(n)
-        out[good] = d_b
+        # per good box its mean back-projection over m_ref's, f, and D_B = 1 − c (1 − √(1 − √f)); 1 for the others
+        out = np.empty(n)
+        kern.evidence_values(integral, u_min, v_min, edges, good, bp_scale, m_ref, confidence, out)
         return out
 
     return evidence
