@@ -102,13 +102,18 @@ def test_frame_codes_are_opencvs_bins(k) -> None:  # noqa: ANN001
         np.testing.assert_array_equal(counts, want)
 
 
-def test_colour_frame_codes_are_calcbackprojects_of_the_image() -> None:
-    img = np.random.default_rng(3).integers(0, 256, (240, 320, 3), dtype=np.uint8)
+@pytest.mark.parametrize("shape", [(240, 320), (241, 323), (5, 7), (1, 1)])
+def test_colour_frame_codes_are_calcbackprojects_of_the_image(shape: tuple[int, int]) -> None:
+    img = np.random.default_rng(3).integers(0, 256, (*shape, 3), dtype=np.uint8)
     frame = ColourFrame(img)
     hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
     hs_codes = cv2.calcBackProject([hsv], [0, 1], _code_tables(8)[0], H_S, 1.0)
     np.testing.assert_array_equal(frame.hs_codes, hs_codes)
     np.testing.assert_array_equal(frame.codes, hs_codes + hsv[..., 2] // 64)
+    # the image histogram's pixels: every other one of every other row (odd sizes: the last row and column in)
+    small = np.ascontiguousarray(frame.codes[::2, ::2])
+    want = cv2.calcHist([small], [0], None, [256], [0.0, 256.0])
+    np.testing.assert_array_equal(frame._code_counts.ravel(), want.ravel())
 
 
 def _evidence_numpy(uv, integral, scale, m_ref, confidence, wid, hgt, min_visible, span_origin=None):  # noqa: ANN001, ANN202

@@ -122,9 +122,22 @@ def frame_codes(hsv, pair_codes, value_bins, codes, counts):  # noqa: ANN001, AN
     for y in range(hgt):
         for x in range(wid):
             codes[y, x] = pair_codes[hsv[y, x, 0], hsv[y, x, 1]] + value_bins[hsv[y, x, 2]]
+    # four partial counts, summed at the end: neighbouring pixels mostly share a code, and one count array would
+    # make each increment wait for the one before (integers: the same counts)
+    part = np.zeros((4, 256), np.int64)
     for y in range(0, hgt, 2):
-        for x in range(0, wid, 2):
-            counts[codes[y, x]] += 1
+        x = 0
+        while x + 6 < wid:
+            part[0, codes[y, x]] += 1
+            part[1, codes[y, x + 2]] += 1
+            part[2, codes[y, x + 4]] += 1
+            part[3, codes[y, x + 6]] += 1
+            x += 8
+        while x < wid:
+            part[0, codes[y, x]] += 1
+            x += 2
+    for c in range(256):
+        counts[c] += part[0, c] + part[1, c] + part[2, c] + part[3, c]
 
 
 def evidence_boxes(uv, wid, hgt, min_visible, edges, good):  # noqa: ANN001, ANN201 - numba kernel
