@@ -178,3 +178,30 @@ def test_evidence_kernels_are_the_numpy_arithmetic(k, depth: int) -> None:  # no
             assert span is None
             got[:] = 1.0
         np.testing.assert_array_equal(got, want)
+
+
+def test_lut_is_opencvs(k) -> None:  # noqa: ANN001
+    rng = np.random.default_rng(5)
+    for shape in [(480, 640), (3, 5)]:
+        codes = rng.integers(0, 256, shape, dtype=np.uint8)
+        table = rng.integers(0, 256, 256, dtype=np.uint8)
+        out = np.empty(shape, np.uint8)
+        k.lut(codes, table, out)
+        np.testing.assert_array_equal(out, cv2.LUT(codes, table))
+
+
+def test_h_s_tables_read_the_full_codes_as_the_h_s_codes() -> None:
+    """ColourFrame looks H-S tables and histograms up on the full codes: the same as on its H-S codes (a code's H-S
+    entry and bin do not depend on its V bin), checked against calcBackProject and calcHist of the HSV image."""
+    img = np.random.default_rng(6).integers(0, 256, (120, 160, 3), dtype=np.uint8)
+    img[::2] //= 4
+    frame = ColourFrame(img)
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    table = np.random.default_rng(7).random((8, 8)) ** 3
+    scaled = (table / table.max() * 255.0).astype(np.float32)
+    want = cv2.calcBackProject([hsv], [0, 1], scaled, H_S, 1.0).astype(np.float32) / np.float32(255.0)
+    np.testing.assert_array_equal(frame.back_project(table), want)
+    np.testing.assert_array_equal(frame.at_least(table / table.max(), 0.3), (want >= 0.3).astype(np.uint8))
+    mask = (np.random.default_rng(8).random((40, 50)) < 0.5).astype(np.uint8)
+    plain = cv2.calcHist([np.ascontiguousarray(hsv[10:50, 20:70])], [0, 1], mask, [8, 8], H_S).astype(np.float64)
+    np.testing.assert_array_equal(frame.histogram(False, mask, (20, 10, 50, 40)), plain / plain.sum())

@@ -8,6 +8,7 @@ Each one does in one pass what a chain of small numpy and OpenCV calls did, with
 * :func:`frame_codes` — a frame's colour codes from its HSV pixels and the counts of its image histogram
   (``ColourFrame``'s ``cv2.calcBackProject`` of the H-S codes, V's bins added by ``cv2.addWeighted``, and the
   ``cv2.calcHist`` of every other pixel);
+* :func:`lut` — ``cv2.LUT`` of a uint8 image (the shoe-pixel map from the codes), 1.3× faster here;
 * :func:`evidence_boxes`, :func:`evidence_values` — the colour evidence's boxes from their projected corners, and
   each box's D_B from the integral image (``vision.frontend._colour_evidence``'s numpy arithmetic per box);
 * :func:`region_stats` — a candidate region's mask (its filled contour AND the shoe-pixel map), pixel count,
@@ -140,6 +141,15 @@ def frame_codes(hsv, pair_codes, value_bins, codes, counts):  # noqa: ANN001, AN
         counts[c] += part[0, c] + part[1, c] + part[2, c] + part[3, c]
 
 
+def lut(codes, table, out):  # noqa: ANN001, ANN201 - numba kernel
+    """``cv2.LUT(codes, table)``: ``out`` (H, W) uint8, written, ``table[codes]`` of ``codes`` (H, W) uint8 and
+    ``table`` (256,) uint8."""
+    hgt, wid = codes.shape
+    for y in range(hgt):
+        for x in range(wid):
+            out[y, x] = table[codes[y, x]]
+
+
 def evidence_boxes(uv, wid, hgt, min_visible, edges, good):  # noqa: ANN001, ANN201 - numba kernel
     """The colour evidence's boxes (``vision.frontend._colour_evidence``): each position's 8 projected corners
     ``uv`` (n, 8, 2) [px] (NaN: behind the camera) → its bounding box's pixel edges ``edges`` (n, 4) int64
@@ -203,5 +213,5 @@ def evidence_values(integral, u_min, v_min, edges, good, scale, m_ref, confidenc
 def kernels() -> SimpleNamespace:
     """The vision front end's compiled kernels, on first use (numba's disk cache makes a later process's load take
     milliseconds)."""
-    return jit_kernels("the vision front end", region_stats=region_stats, frame_codes=frame_codes,
+    return jit_kernels("the vision front end", region_stats=region_stats, frame_codes=frame_codes, lut=lut,
                        evidence_boxes=evidence_boxes, evidence_values=evidence_values)
