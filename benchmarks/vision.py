@@ -16,7 +16,8 @@ on the same decoded frames, each once (cold, as in a log):
   100 particles spread over the room instead (the worst case: their boxes cover the image);
 * **unshared**: ``push(image)`` and ``colour_evidence(image)`` each from the image (two colour conversions).
 
-Printed: median / mean / p95 ms per frame and the ratio to the floor's median.
+Printed: median / mean / p95 ms per frame and the ratio to the floor's median. Before the timed frames, the first
+frame goes through each step once untimed (``warmup_s``): numba's one-off load of the compiled kernels.
 One core: thread variables set to 1 before numpy is imported, CPU affinity to one core, ``cv2.setNumThreads(1)``.
 """
 
@@ -93,6 +94,14 @@ def main(argv: list[str] | None = None) -> int:
     times: dict[str, list[float]] = {k: [] for k in ("floor", "decode", "detect", "detect_and_evidence",
                                                       "detect_and_evidence_spread", "unshared")}
     clock = time.process_time
+    # Not timed: the first frame through every step once, where numba loads the front end's compiled kernels from
+    # its disk cache (or compiles them, the first run after a change): a one-off per process, not per frame.
+    t_warm = time.perf_counter()
+    _label, fe, img, _hs_ref, pose, xy, _jpeg = frames[0]
+    frame = fe.frame(img)
+    fe.detect(frame)
+    fe.colour_evidence(frame, pose)(xy[None, :])
+    warmup_s = time.perf_counter() - t_warm
     for _label, fe, img, hs_ref, pose, xy, jpeg in frames:
         around = xy + rng.normal(0.0, 0.25, (100, 2))
         scaled = (hs_ref / hs_ref.max() * 255).astype(np.float32)
@@ -119,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     st = {k: _stats(v) for k, v in times.items()}
     floor = st["floor"]["median_ms"]
     ratios = {f"{k}_over_floor": st[k]["median_ms"] / floor for k in st if k != "floor"}
-    result = {"frames": len(frames), **st, **ratios}
+    result = {"frames": len(frames), **st, **ratios, "warmup_s": warmup_s}
     if a.json:
         print(json.dumps(result))
         return 0
@@ -132,6 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         ratio = "" if key == "floor" else f"  {s['median_ms'] / floor:5.2f}x floor"
         print(f"  {name:<36} median {s['median_ms']:6.2f}  mean {s['mean_ms']:6.2f}  p95 {s['p95_ms']:6.2f} ms{ratio}")
     print(f"  vision (detect + evidence) / floor: {result['detect_and_evidence_over_floor']:.2f}x (target: within 3x)")
+    print(f"  one-off, not timed above: the first frame's kernels loaded (or compiled) in {warmup_s:.2f} s")
     return 0
 
 
