@@ -361,7 +361,6 @@ class ColourFrame:
     """
 
     def __init__(self, image: object, bins: int = DEFAULT_BINS) -> None:
-
         self.bins = _check_bins(bins)
         self.hsv = to_hsv(image)
         self.shape: tuple[int, int] = self.hsv.shape[:2]
@@ -370,6 +369,7 @@ class ColourFrame:
         self._image_hist: dict[bool, NDArray[np.float64]] = {}
         #: per-frame results of the detector's colour model (vision.shoes.likelihood_table), by reference and setting
         self._likelihood: dict[tuple, tuple[NDArray[np.float64], float, float]] = {}
+        #: (H, W) uint8 the H-S codes, made from the codes when asked for (hs_codes)
         self._hs_codes: NDArray[np.uint8] | None = None
         #: (256, 1) float32 the counts of the codes of every other pixel of every other row (image_histogram's)
         self._code_counts: NDArray[np.float32] | None = None
@@ -384,7 +384,7 @@ class ColourFrame:
             counts = np.zeros(256, np.int64)
             kernels().frame_codes(self.hsv, _pair_codes(self.bins), _CODE_TABLES[self.bins][1], codes, counts)
             self._codes = codes
-            self._code_counts = counts.astype(np.float32).reshape(256, 1)  # as cv2.calcHist gives them
+            self._code_counts = counts.astype(np.float32).reshape(256, 1)  # float32, as cv2.calcHist counts
 
     @property
     def hs_codes(self) -> NDArray[np.uint8] | None:
@@ -537,7 +537,6 @@ class ColourFrame:
     def image_histogram(self, value: bool) -> NDArray[np.float64]:
         """The histogram of every other pixel of every other row (the image's colour distribution, the
         background model of :func:`fusetrack.vision.shoes.likelihood_table`); made once per frame."""
-
         if value not in self._image_hist:
             if self._codes is None:
                 src = self.achromatic if value else self.hsv

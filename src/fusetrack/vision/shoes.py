@@ -279,9 +279,9 @@ def _region_stats(
     """``f(fill, bbox)`` → (mask, area, centroid, histogram, D_B) of a candidate: ``fill`` (h, w) uint8 its filled
     contour in its box ``bbox`` (u0, v0, w, h) [px], the mask that AND ``binary`` (H, W) (``fill`` itself, changed),
     its pixel count, centroid (2,) (u, v) [px], histogram (``target``'s shape, sum 1) and D_B to ``target``; the
-    last three None when the count is below ``min_area``. One compiled pass (:func:`fusetrack.vision._kernels.
-    region_stats`) on the frame's codes; without codes (more than 8 bins) OpenCV's calls, as the kernel is tested
-    against."""
+    last three None when the count is below ``min_area``. One compiled pass on the frame's codes
+    (:func:`fusetrack.vision._kernels.region_stats`); without codes (more than 8 bins) the OpenCV calls it replaces
+    (and is tested against)."""
     import cv2
 
     codes = frame._codes_for(value)
