@@ -93,6 +93,17 @@ class ShoeConfig(BaseModel):
     # lines of a carpet's pattern or a cable in the shoe's colour are not (seeds 0-3: the target's regions found
     # this way fill 0.44 or more of their box (1st percentile), a quarter of the others less than 0.45) [-].
     local_min_fill: float = Field(0.4, ge=0, le=1)
+    # A shoe's image is a solid blob: a box's silhouette is convex, and the leg in front of it cuts at most a notch.
+    # A kept region must fill at least this share of its convex hull (its area over the hull's); the outlines of a
+    # carpet's pattern, a cable's loop or a door frame's corner do not. Measured on the dev set (two-rooms 0-3,
+    # two-rooms-crossing 0-7, every class): the target's kept regions fill >= 0.53 of their hull at the 1st
+    # percentile (0.52 for one region holding both shoes), other kept regions not on a shoe 0.30 (1st), 0.43 (10th).
+    # 0: off [-].
+    min_solidity: float = Field(0.45, ge=0, le=1)
+    # No pair of shoes from the image's own colour model (above min_confidence): look again with the local
+    # background (as below min_confidence), and take its pair when it has one. A grey or white shoe whose upper has
+    # the walls' colour is not distinctive in the whole image, but is against the floor it stands on.
+    local_fallback: bool = True
     # Whole shoe: a region farther than max_colour_distance from the part of the reference the image shows is often
     # one part of the shoe (the gum sole; its off-white upper is the walls' colour here and not shown): it is kept
     # when the pixels of the reference's colours (backproject_threshold) in the box a shoe at its contact fills (the
@@ -204,16 +215,18 @@ def _find(
     cfg: ShoeConfig,
     accept: Callable[[ShoeRegion], bool] | None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
+    force_local: bool = False,
 ) -> tuple[list[ShoeRegion], NDArray[np.float64], float, ColourFrame]:
     """:func:`find_candidates`, plus the reference part the image can show (sum 1), its colour confidence and the
-    image's :class:`~fusetrack.vision.colour.ColourFrame`."""
+    image's :class:`~fusetrack.vision.colour.ColourFrame`. ``force_local``: the local background whatever the
+    confidence (``ShoeConfig.local_fallback``)."""
     import cv2
 
     frame = colour_frame(image, cfg.bins)
     reference = check_reference(reference)
     value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
     table, level, confidence = likelihood_table(frame, reference, cfg)
-    local = confidence < cfg.min_confidence and cfg.local_max_share < 1.0
+    local = (force_local or confidence < cfg.min_confidence) and cfg.local_max_share < 1.0
     if local:
         # the colours are not distinctive in the image as a whole: the reference alone, and each region's own
         # surroundings (_local_share) as its background
@@ -258,7 +271,8 @@ def _find(
                 mask = (whole(b1, b1 + bh, b0, b0 + bw) >= cfg.backproject_threshold - 1e-6).view(np.uint8)
                 whole_dist = distance_to_whole(frame.histogram(value, mask, box))
                 near = whole_dist < cfg.max_colour_distance
-        kept = near and (accept is None or bool(accept(region)))
+        kept = near and (cfg.min_solidity <= 0 or area >= cfg.min_solidity * cv2.contourArea(
+            cv2.convexHull(contours[i]))) and (accept is None or bool(accept(region)))
         if kept and local:
             kept = area >= cfg.local_min_fill * w * h and \
                 _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
@@ -488,6 +502,13 @@ def detect_shoes(
     kept = _choose([r for r in candidates if r.kept], pair, cfg.pair_colour_margin, box_distance)
     if box_distance is not None:
         kept = [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in kept]
+    if (cfg.local_fallback and confidence >= cfg.min_confidence and cfg.local_max_share < 1.0
+            and len(kept) < 2 and not (kept and both is not None and both(kept[0]))):
+        # no pair from the image's own colour model: the local background's (each region against its surroundings)
+        alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, force_local=True)
+        alt_kept = _choose([r for r in alt if r.kept], pair)
+        if len(alt_kept) == 2:
+            candidates, seen, kept = alt, alt_seen, alt_kept
     if not kept or (confidence < cfg.min_confidence and cfg.local_max_share >= 1.0):
         return None
     c = cfg.cell_px
