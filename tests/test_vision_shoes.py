@@ -195,3 +195,45 @@ def test_clean_is_opencvs_opening_then_closing(k):
         binary[30:40, -3:] = 1  # one at the right edge
         plain = cv2.morphologyEx(cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel), cv2.MORPH_CLOSE, kernel)
         np.testing.assert_array_equal(_clean(binary, k), plain)
+
+
+def test_a_hollow_outline_is_not_a_shoe_by_its_convex_hull(red_ref: np.ndarray) -> None:
+    """A solid red 40 x 30 px block and a red 40 x 40 px square outline 4 px thick (a carpet's pattern): the outline's
+    region has 40² − 32² = 576 px and its convex hull (the outer contour through the pixel centres) 39² = 1521 px²,
+    a solidity of 0.379; the block's is above 1. ``min_solidity`` keeps the outline just below that, not above."""
+    img = floor()
+    img[300:330, 150:190] = RED
+    img[280:320, 400:440] = RED
+    img[284:316, 404:436] = GREY
+    solidity = 576 / 39**2
+
+    def kept(min_solidity: float) -> dict[tuple[int, int, int, int], bool]:
+        return {r.bbox: r.kept for r in find_candidates(img, red_ref, ShoeConfig(min_solidity=min_solidity))}
+
+    assert kept(ShoeConfig().min_solidity) == {(150, 300, 40, 30): True, (400, 280, 40, 40): False}
+    assert kept(solidity - 0.01)[(400, 280, 40, 40)] is True
+    assert kept(solidity + 0.01)[(400, 280, 40, 40)] is False
+    assert kept(0.0) == {(150, 300, 40, 30): True, (400, 280, 40, 40): True}
+
+
+def test_local_fallback_finds_grey_shoes_that_share_the_walls_colour() -> None:
+    """Two grey shoes with a thin black sole on a green floor, under a grey wall of the shoes' own grey (150). The
+    reference is 70 % grey, 30 % black. In the image as a whole the grey is mostly wall (its shoe posterior
+    0.05·0.7 / (0.05·0.7 + 0.31) = 0.10 < 0.3), so only the black passes: the colour confidence is 0.30 (above
+    ``min_confidence``) and the black soles, 2 px high, do not survive the 3 px opening: no pair. Against the
+    green floor around them the shoes are distinct: the local background's pass finds both, at their drawn boxes."""
+    grey, black, green = (150, 150, 150), (20, 20, 20), (40, 110, 40)
+    img = np.empty((480, 640, 3), np.uint8)
+    img[:] = green
+    img[:150] = grey  # the wall, touching the image border
+    shoes = [(200, 300, 40, 30), (300, 310, 40, 30)]  # (u0, v0, w, h)
+    for u0, v0, w, h in shoes:
+        img[v0 : v0 + h, u0 : u0 + w] = grey
+        img[v0 + h - 2 : v0 + h, u0 : u0 + w] = black
+    ref = reference_from_regions([patch(grey), patch(black, 16)[:7]], value=True)
+    assert ref[-1, 0] == pytest.approx(112 / 368) and ref[-1, 2] == pytest.approx(256 / 368)
+    inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
+    assert detect_shoes(img, ref, ShoeConfig(local_fallback=False), accept=inside) is None
+    det = detect_shoes(img, ref, ShoeConfig(), accept=inside)
+    assert det is not None and det.confidence == pytest.approx(112 / 368)
+    assert sorted(r.bbox for r in det.regions) == shoes

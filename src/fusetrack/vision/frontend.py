@@ -628,6 +628,10 @@ class VisionFrontEnd:
         top = max(0, min(v0, v0 + h - int(math.ceil(env.height)))) if env.height > 0 else v0
         return u0, top, w, v0 + h - top
 
+    def _shoe_area(self, region: ShoeRegion) -> float:
+        """The largest image area [px] a shoe at the region's contact can have (the shape prior's envelope)."""
+        return float(self._envelope(region.bbox).area)
+
     def _both(self, region: ShoeRegion) -> bool:
         """One region holding both shoes: wider and fuller than one shoe can be at its contact (``ShoeConfig``)."""
         sc = self.config.shoes
@@ -656,7 +660,7 @@ class VisionFrontEnd:
         None."""
         self._envelopes.clear()
         return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair,
-                            self._both, self._shoe_box)
+                            self._both, self._shoe_box, self._shoe_area)
 
     def push(
         self,

@@ -114,11 +114,21 @@ class ShoeConfig(BaseModel):
     # that the floor around it (the band of _local_share) does not explain are added back (a sole, a logo, the
     # shoe's floor-coloured part) and the whole compared with the whole reference (ShoeRegion.box_distance). Of the
     # accepted pairs, the one with the most pixels among those within pair_colour_margin of the lowest pooled box
-    # distance is taken; None (default): off, the most pixels alone. At 0.1, measured (docs/vision.md § Round 4):
-    # two-rooms-crossing seeds 0-7 (dev), second person at D_B >= 0.3 rejected 0.899 -> 0.948 of 504 frames; held
-    # out (crossing 12-17, two-rooms 12-15) 0.922 -> 0.933 of 374, but recall 0.674 -> 0.670 and the light class's
-    # 0.831 -> 0.810 (pairs of one shoe's fragments win on their low, noisy box distances): not on by default [-].
-    pair_colour_margin: float | None = Field(None, ge=0)
+    # distance is taken; None: off, the most pixels alone. Round 4 (docs/vision.md), alone: second person at
+    # D_B >= 0.3 rejected 0.899 -> 0.948 (crossing 0-7), held out 0.922 -> 0.933, light recall down 2 points (pairs
+    # of one shoe's fragments win on their low, noisy box distances), so off then. Round 6, with min_solidity and
+    # local_fallback, on the dev set (two-rooms 0-3, crossing 0-7, every class), off -> 0.1 (with
+    # pair_colour_min_fill below): rejected 0.895 -> 0.944 of 504 frames (dark targets 0.744 -> 0.942), recall
+    # 0.702 -> 0.708, precision 0.930 -> 0.938 (dark 0.753 / 0.890 -> 0.779 / 0.921; light 0.744 / 0.959 ->
+    # 0.740 / 0.953): on [-].
+    pair_colour_margin: float | None = Field(0.1, ge=0)
+    # ... the lowest box distance set only by pairs whose regions each fill at least this share of the shape prior's
+    # envelope at their contact (the caller's ``shoe_area``): a sliver of a shoe beside the leg, or a speck, has a box
+    # of a few dozen pixels and a box distance that means little, and set the lowest it excludes the true pair (the
+    # plain look's dev frames: 3 wrong pairs of 645 at 0, 1 at 0.05; the realistic dev set: light recall / precision
+    # 0.731 / 0.941 at 0, 0.740 / 0.953 at 0.05, 0.739 / 0.951 at 0.1). Of the target's kept regions on the dev set
+    # 10 % fill less than 0.043 of their envelope, of the kept regions not on a shoe half less than 0.052 [-].
+    pair_colour_min_fill: float = Field(0.05, ge=0, le=1)
 
 
 @dataclass(frozen=True)
@@ -419,12 +429,14 @@ def _choose(
     pair: Callable[[ShoeRegion, ShoeRegion], bool] | None,
     margin: float | None = None,
     box_distance: Callable[[ShoeRegion], float] | None = None,
+    reliable: Callable[[ShoeRegion], bool] | None = None,
 ) -> list[ShoeRegion]:
     """The shoes among the kept regions (largest first): the two largest, or with a ``pair`` test the pair it
     accepts with the most pixels together (one person's two feet); none accepted: the largest alone. With a
     ``margin`` and ``box_distance`` (a region's D_B [0, 1] to the whole reference, ``ShoeConfig.pair_colour_margin``)
     and more than one accepted pair: the most pixels among the pairs whose area-weighted box distance is within
-    ``margin`` of the lowest."""
+    ``margin`` of the lowest — the lowest among the pairs of two ``reliable`` regions when there is one (a sliver's
+    box distance, from a few dozen pixels, is noise: ``ShoeConfig.pair_colour_min_fill``)."""
     if pair is None or len(kept) < 2:
         return kept[:2]
     pairs = [(kept[i].area + kept[j].area, i, j) for i in range(len(kept)) for j in range(i + 1, len(kept))
@@ -439,7 +451,9 @@ def _choose(
                     dist[k] = box_distance(kept[k])
         pooled = [(kept[i].area * dist[i] + kept[j].area * dist[j]) / (kept[i].area + kept[j].area)
                   for _, i, j in pairs]
-        low = min(pooled)
+        solid = [d for d, (_, i, j) in zip(pooled, pairs, strict=True)
+                 if reliable is None or (reliable(kept[i]) and reliable(kept[j]))]
+        low = min(solid) if solid else min(pooled)
         pairs = [p for p, d in zip(pairs, pooled, strict=True) if d <= low + margin]
     best = pairs[0]
     for p in pairs[1:]:
@@ -475,6 +489,7 @@ def detect_shoes(
     pair: Callable[[ShoeRegion, ShoeRegion], bool] | None = None,
     both: Callable[[ShoeRegion], bool] | None = None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
+    shoe_area: Callable[[ShoeRegion], float] | None = None,
 ) -> ShoeDetection | None:
     """The target's shoes in a BGR image (H, W, 3) uint8, or None when no candidate is kept.
 
@@ -483,7 +498,9 @@ def detect_shoes(
     front end's: their floor contacts close enough); without it the two largest kept regions are the shoes.
     ``both`` an optional test of a single kept region holding both shoes (the front end's: wider and fuller than
     one shoe can be at its contact); it sets :attr:`ShoeDetection.merged`. ``shoe_box`` an optional map of a
-    region to the image box (u0, v0, width, height) [px] a shoe at its floor contact fills (``ShoeConfig.whole_shoe``).
+    region to the image box (u0, v0, width, height) [px] a shoe at its floor contact fills (``ShoeConfig.whole_shoe``);
+    ``shoe_area`` an optional map of a region to the largest image area [px] a shoe at its contact can have (the shape
+    prior's envelope; ``ShoeConfig.pair_colour_min_fill``).
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
@@ -499,7 +516,12 @@ def detect_shoes(
                 cache[id(r)] = _box_distance(frame, value, r, cfg.local_margin, to_whole)
             return cache[id(r)]
 
-    kept = _choose([r for r in candidates if r.kept], pair, cfg.pair_colour_margin, box_distance)
+    reliable: Callable[[ShoeRegion], bool] | None = None
+    if shoe_area is not None and cfg.pair_colour_min_fill > 0:
+        def reliable(r: ShoeRegion) -> bool:  # a region whose box distance means something (pair_colour_min_fill)
+            return r.area >= cfg.pair_colour_min_fill * shoe_area(r)
+
+    kept = _choose([r for r in candidates if r.kept], pair, cfg.pair_colour_margin, box_distance, reliable)
     if box_distance is not None:
         kept = [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in kept]
     if (cfg.local_fallback and confidence >= cfg.min_confidence and cfg.local_max_share < 1.0
