@@ -237,3 +237,24 @@ def test_local_fallback_finds_grey_shoes_that_share_the_walls_colour() -> None:
     det = detect_shoes(img, ref, ShoeConfig(), accept=inside)
     assert det is not None and det.confidence == pytest.approx(112 / 368)
     assert sorted(r.bbox for r in det.regions) == shoes
+
+
+def test_a_slivers_box_distance_does_not_set_the_pair_choices_lowest() -> None:
+    """The pair choice by the boxes' colour (``_choose``): shoes a (1000 px, box distance 0.1) and b (900 px, 0.45),
+    and a 60 px sliver c (0.0) beside a. Pooled by area, (a, c) is at 1000·0.1 / 1060 = 0.094 and (a, b) at
+    (100 + 405) / 1900 = 0.266, more than the 0.1 margin above it: the sliver's pair would be taken. With c not
+    reliable (under ``pair_colour_min_fill`` of its envelope) the lowest is (a, b)'s own, both pairs are within the
+    margin and the most pixels, (a, b), wins; b and c both unreliable: the lowest of all pairs again."""
+    from fusetrack.vision.shoes import ShoeRegion, _choose
+
+    def region(area: int, u0: int) -> ShoeRegion:
+        return ShoeRegion((u0, 300, 10, 10), np.ones((10, 10), bool), area, np.zeros(2), np.zeros((9, 8)), 0.1, True)
+
+    a, b, c = region(1000, 100), region(900, 200), region(60, 120)
+    box = {id(a): 0.1, id(b): 0.45, id(c): 0.0}
+    dist = lambda r: box[id(r)]  # noqa: E731
+    anyone = lambda r, s: True  # noqa: E731 - every pair is one person's feet
+    assert _choose([a, b, c], anyone, 0.1, dist) == [a, c]
+    assert _choose([a, b, c], anyone, 0.1, dist, lambda r: r is not c) == [a, b]
+    assert _choose([a, b, c], anyone, 0.1, dist, lambda r: r is a) == [a, c]
+    assert _choose([a, b, c], anyone, None, dist) == [a, b]  # the margin off: the most pixels
