@@ -6,16 +6,18 @@
 2. Connected regions (outer contours, ``cv2.findContours``, 8-connected, holes kept) of at least
    ``min_area_px`` pixels are the candidate regions (the ``max_candidates`` largest); each gets its own
    histogram and its Bhattacharyya distance to the reference. Candidates farther than ``max_colour_distance`` are
-   rejected; so is any a caller's ``accept`` test refuses (the front end refuses objects too tall to
-   be a shoe, e.g. a red fire extinguisher standing on the floor).
+   rejected; so is any filling less than ``min_solidity`` of its convex hull (a carpet's outlines), and any a
+   caller's ``accept`` test refuses (the front end refuses objects too tall to be a shoe, e.g. a red fire
+   extinguisher standing on the floor).
 3. Each kept region is cut into ``cell_px`` × ``cell_px`` cells on the image grid (cell (i, j) covers
    ``u ∈ [j·c, (j+1)·c)``, ``v ∈ [i·c, (i+1)·c)``); a cell is occupied when at least ``min_cell_fill`` of
    its pixels are in the region. The contact points are, per column of cells, the lowest occupied cell
    (largest v: OpenCV's v points down; the paper's "v minimal" is its v-up axis), at the cell centre.
 4. T¹, T²: the lowest contact point of each of the two shoes — the middle of the lowest row of contact
    cells of each (as ``experiments.noise_model.camera_contact_table`` models it). The shoes are the two
-   largest kept regions, or with a caller's ``pair`` test the accepted pair with the most pixels together
-   (:func:`_choose`; optionally by the boxes' whole colour, ``pair_colour_margin``); a single kept region is
+   largest kept regions, or with a caller's ``pair`` test the accepted pair with the most pixels together among
+   those within ``pair_colour_margin`` of the lowest D_B of the boxes' whole colour (:func:`_choose`); none
+   accepted: the local background looks again (``local_fallback``); a single kept region is
    split in two at the column of cells with the fewest region pixels (its interior), and a caller's ``both``
    test (wide and full enough for two touching feet) says whether those are both feet
    (:attr:`ShoeDetection.merged`; the front end uses a lone region only then).
