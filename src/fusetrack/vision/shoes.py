@@ -6,16 +6,18 @@
 2. Connected regions (outer contours, ``cv2.findContours``, 8-connected, holes kept) of at least
    ``min_area_px`` pixels are the candidate regions (the ``max_candidates`` largest); each gets its own
    histogram and its Bhattacharyya distance to the reference. Candidates farther than ``max_colour_distance`` are
-   rejected; so is any a caller's ``accept`` test refuses (the front end refuses objects too tall to
-   be a shoe, e.g. a red fire extinguisher standing on the floor).
+   rejected; so is any filling less than ``min_solidity`` of its convex hull (a carpet's outlines), and any a
+   caller's ``accept`` test refuses (the front end refuses objects too tall to be a shoe, e.g. a red fire
+   extinguisher standing on the floor).
 3. Each kept region is cut into ``cell_px`` × ``cell_px`` cells on the image grid (cell (i, j) covers
    ``u ∈ [j·c, (j+1)·c)``, ``v ∈ [i·c, (i+1)·c)``); a cell is occupied when at least ``min_cell_fill`` of
    its pixels are in the region. The contact points are, per column of cells, the lowest occupied cell
    (largest v: OpenCV's v points down; the paper's "v minimal" is its v-up axis), at the cell centre.
 4. T¹, T²: the lowest contact point of each of the two shoes — the middle of the lowest row of contact
    cells of each (as ``experiments.noise_model.camera_contact_table`` models it). The shoes are the two
-   largest kept regions, or with a caller's ``pair`` test the accepted pair with the most pixels together
-   (:func:`_choose`; optionally by the boxes' whole colour, ``pair_colour_margin``); a single kept region is
+   largest kept regions, or with a caller's ``pair`` test the accepted pair with the most pixels together among
+   those within ``pair_colour_margin`` of the lowest D_B of the boxes' whole colour (:func:`_choose`); none
+   accepted: the local background looks again (``local_fallback``); a single kept region is
    split in two at the column of cells with the fewest region pixels (its interior), and a caller's ``both``
    test (wide and full enough for two touching feet) says whether those are both feet
    (:attr:`ShoeDetection.merged`; the front end uses a lone region only then).
@@ -94,6 +96,17 @@ class ShoeConfig(BaseModel):
     # lines of a carpet's pattern or a cable in the shoe's colour are not (seeds 0-3: the target's regions found
     # this way fill 0.44 or more of their box (1st percentile), a quarter of the others less than 0.45) [-].
     local_min_fill: float = Field(0.4, ge=0, le=1)
+    # A shoe's image is a solid blob: a box's silhouette is convex, and the leg in front of it cuts at most a notch.
+    # A kept region must fill at least this share of its convex hull (its area over the hull's); the outlines of a
+    # carpet's pattern, a cable's loop or a door frame's corner do not. Measured on the dev set (two-rooms 0-3,
+    # two-rooms-crossing 0-7, every class): the target's kept regions fill >= 0.53 of their hull at the 1st
+    # percentile (0.52 for one region holding both shoes), other kept regions not on a shoe 0.30 (1st), 0.43 (10th).
+    # 0: off [-].
+    min_solidity: float = Field(0.45, ge=0, le=1)
+    # No pair of shoes from the image's own colour model (above min_confidence): look again with the local
+    # background (as below min_confidence), and take its pair when it has one. A grey or white shoe whose upper has
+    # the walls' colour is not distinctive in the whole image, but is against the floor it stands on.
+    local_fallback: bool = True
     # Whole shoe: a region farther than max_colour_distance from the part of the reference the image shows is often
     # one part of the shoe (the gum sole; its off-white upper is the walls' colour here and not shown): it is kept
     # when the pixels of the reference's colours (backproject_threshold) in the box a shoe at its contact fills (the
@@ -104,11 +117,21 @@ class ShoeConfig(BaseModel):
     # that the floor around it (the band of _local_share) does not explain are added back (a sole, a logo, the
     # shoe's floor-coloured part) and the whole compared with the whole reference (ShoeRegion.box_distance). Of the
     # accepted pairs, the one with the most pixels among those within pair_colour_margin of the lowest pooled box
-    # distance is taken; None (default): off, the most pixels alone. At 0.1, measured (docs/vision.md § Round 4):
-    # two-rooms-crossing seeds 0-7 (dev), second person at D_B >= 0.3 rejected 0.899 -> 0.948 of 504 frames; held
-    # out (crossing 12-17, two-rooms 12-15) 0.922 -> 0.933 of 374, but recall 0.674 -> 0.670 and the light class's
-    # 0.831 -> 0.810 (pairs of one shoe's fragments win on their low, noisy box distances): not on by default [-].
-    pair_colour_margin: float | None = Field(None, ge=0)
+    # distance is taken; None: off, the most pixels alone. Round 4 (docs/vision.md), alone: second person at
+    # D_B >= 0.3 rejected 0.899 -> 0.948 (crossing 0-7), held out 0.922 -> 0.933, light recall down 2 points (pairs
+    # of one shoe's fragments win on their low, noisy box distances), so off then. Round 6, with min_solidity and
+    # local_fallback, on the dev set (two-rooms 0-3, crossing 0-7, every class), off -> 0.1 (with
+    # pair_colour_min_fill below): rejected 0.895 -> 0.944 of 504 frames (dark targets 0.744 -> 0.942), recall
+    # 0.702 -> 0.708, precision 0.930 -> 0.938 (dark 0.753 / 0.890 -> 0.779 / 0.921; light 0.744 / 0.959 ->
+    # 0.740 / 0.953): on [-].
+    pair_colour_margin: float | None = Field(0.1, ge=0)
+    # ... the lowest box distance set only by pairs whose regions each fill at least this share of the shape prior's
+    # envelope at their contact (the caller's ``shoe_area``): a sliver of a shoe beside the leg, or a speck, has a box
+    # of a few dozen pixels and a box distance that means little, and set the lowest it excludes the true pair (the
+    # plain look's dev frames: 3 wrong pairs of 645 at 0, 1 at 0.05; the realistic dev set: light recall / precision
+    # 0.731 / 0.941 at 0, 0.740 / 0.953 at 0.05, 0.739 / 0.951 at 0.1). Of the target's kept regions on the dev set
+    # 10 % fill less than 0.043 of their envelope, of the kept regions not on a shoe half less than 0.052 [-].
+    pair_colour_min_fill: float = Field(0.05, ge=0, le=1)
 
 
 @dataclass(frozen=True)
@@ -205,16 +228,18 @@ def _find(
     cfg: ShoeConfig,
     accept: Callable[[ShoeRegion], bool] | None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
+    force_local: bool = False,
 ) -> tuple[list[ShoeRegion], NDArray[np.float64], float, ColourFrame]:
     """:func:`find_candidates`, plus the reference part the image can show (sum 1), its colour confidence and the
-    image's :class:`~fusetrack.vision.colour.ColourFrame`."""
+    image's :class:`~fusetrack.vision.colour.ColourFrame`. ``force_local``: the local background whatever the
+    confidence (``ShoeConfig.local_fallback``)."""
     import cv2
 
     frame = colour_frame(image, cfg.bins)
     reference = check_reference(reference)
     value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
     table, level, confidence = likelihood_table(frame, reference, cfg)
-    local = confidence < cfg.min_confidence and cfg.local_max_share < 1.0
+    local = (force_local or confidence < cfg.min_confidence) and cfg.local_max_share < 1.0
     if local:
         # the colours are not distinctive in the image as a whole: the reference alone, and each region's own
         # surroundings (_local_share) as its background
@@ -255,7 +280,8 @@ def _find(
                 mask = (whole(b1, b1 + bh, b0, b0 + bw) >= cfg.backproject_threshold - 1e-6).view(np.uint8)
                 whole_dist = distance_to_whole(frame.histogram(value, mask, box))
                 near = whole_dist < cfg.max_colour_distance
-        kept = near and (accept is None or bool(accept(region)))
+        kept = near and (cfg.min_solidity <= 0 or area >= cfg.min_solidity * cv2.contourArea(
+            cv2.convexHull(contours[i]))) and (accept is None or bool(accept(region)))
         if kept and local:
             kept = area >= cfg.local_min_fill * w * h and \
                 _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
@@ -451,12 +477,14 @@ def _choose(
     pair: Callable[[ShoeRegion, ShoeRegion], bool] | None,
     margin: float | None = None,
     box_distance: Callable[[ShoeRegion], float] | None = None,
+    reliable: Callable[[ShoeRegion], bool] | None = None,
 ) -> list[ShoeRegion]:
     """The shoes among the kept regions (largest first): the two largest, or with a ``pair`` test the pair it
     accepts with the most pixels together (one person's two feet); none accepted: the largest alone. With a
     ``margin`` and ``box_distance`` (a region's D_B [0, 1] to the whole reference, ``ShoeConfig.pair_colour_margin``)
     and more than one accepted pair: the most pixels among the pairs whose area-weighted box distance is within
-    ``margin`` of the lowest."""
+    ``margin`` of the lowest — the lowest among the pairs of two ``reliable`` regions when there is one (a sliver's
+    box distance, from a few dozen pixels, is noise: ``ShoeConfig.pair_colour_min_fill``)."""
     if pair is None or len(kept) < 2:
         return kept[:2]
     pairs = [(kept[i].area + kept[j].area, i, j) for i in range(len(kept)) for j in range(i + 1, len(kept))
@@ -471,7 +499,9 @@ def _choose(
                     dist[k] = box_distance(kept[k])
         pooled = [(kept[i].area * dist[i] + kept[j].area * dist[j]) / (kept[i].area + kept[j].area)
                   for _, i, j in pairs]
-        low = min(pooled)
+        solid = [d for d, (_, i, j) in zip(pooled, pairs, strict=True)
+                 if reliable is None or (reliable(kept[i]) and reliable(kept[j]))]
+        low = min(solid) if solid else min(pooled)
         pairs = [p for p, d in zip(pairs, pooled, strict=True) if d <= low + margin]
     best = pairs[0]
     for p in pairs[1:]:
@@ -507,6 +537,7 @@ def detect_shoes(
     pair: Callable[[ShoeRegion, ShoeRegion], bool] | None = None,
     both: Callable[[ShoeRegion], bool] | None = None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
+    shoe_area: Callable[[ShoeRegion], float] | None = None,
 ) -> ShoeDetection | None:
     """The target's shoes in a BGR image (H, W, 3) uint8, or None when no candidate is kept.
 
@@ -515,7 +546,9 @@ def detect_shoes(
     front end's: their floor contacts close enough); without it the two largest kept regions are the shoes.
     ``both`` an optional test of a single kept region holding both shoes (the front end's: wider and fuller than
     one shoe can be at its contact); it sets :attr:`ShoeDetection.merged`. ``shoe_box`` an optional map of a
-    region to the image box (u0, v0, width, height) [px] a shoe at its floor contact fills (``ShoeConfig.whole_shoe``).
+    region to the image box (u0, v0, width, height) [px] a shoe at its floor contact fills (``ShoeConfig.whole_shoe``);
+    ``shoe_area`` an optional map of a region to the largest image area [px] a shoe at its contact can have (the shape
+    prior's envelope; ``ShoeConfig.pair_colour_min_fill``).
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
@@ -531,9 +564,21 @@ def detect_shoes(
                 cache[id(r)] = _box_distance(frame, value, r, cfg.local_margin, to_whole)
             return cache[id(r)]
 
-    kept = _choose([r for r in candidates if r.kept], pair, cfg.pair_colour_margin, box_distance)
+    reliable: Callable[[ShoeRegion], bool] | None = None
+    if shoe_area is not None and cfg.pair_colour_min_fill > 0:
+        def reliable(r: ShoeRegion) -> bool:  # a region whose box distance means something (pair_colour_min_fill)
+            return r.area >= cfg.pair_colour_min_fill * shoe_area(r)
+
+    kept = _choose([r for r in candidates if r.kept], pair, cfg.pair_colour_margin, box_distance, reliable)
     if box_distance is not None:
         kept = [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in kept]
+    if (cfg.local_fallback and confidence >= cfg.min_confidence and cfg.local_max_share < 1.0
+            and len(kept) < 2 and not (kept and both is not None and both(kept[0]))):
+        # no pair from the image's own colour model: the local background's (each region against its surroundings)
+        alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, force_local=True)
+        alt_kept = _choose([r for r in alt if r.kept], pair)
+        if len(alt_kept) == 2:
+            candidates, seen, kept = alt, alt_seen, alt_kept
     if not kept or (confidence < cfg.min_confidence and cfg.local_max_share >= 1.0):
         return None
     c = cfg.cell_px
