@@ -181,7 +181,8 @@ def track_from_raw_sensors(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m fusetrack.experiments.fused_tracking [--scenario S] [--seeds 0 1] [--filter FPF LPF]``."""
+    """``python -m fusetrack.experiments.fused_tracking [--scenario S] [--seeds 0 1] [--filter FPF LPF]
+    [--look realistic|plain]``."""
     import argparse
     import json
 
@@ -191,14 +192,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=60.0)
     p.add_argument("--filter", nargs="+", default=["FPF"], help="e.g. FPF LPF VPF; FPF-blind: colour-blind")
     p.add_argument("--particles", type=int, default=100)
+    p.add_argument("--look", choices=("realistic", "plain"), default=None,
+                   help="the simulated camera's look (default: the simulator's, SimConfig().camera.look)")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
+    sim = None
+    if a.look is not None:
+        sim = SimConfig()
+        sim.camera.look = a.look
     rows = []
     for scen in a.scenario or ["two-rooms"]:
         for seed in a.seeds:
             for name in a.filter:
                 f, _, blind = name.partition("-")
-                rows.append(track_from_raw_sensors(scen, seed, a.duration, f, a.particles, not blind).summary())
+                rows.append(track_from_raw_sensors(scen, seed, a.duration, f, a.particles, not blind,
+                                                   sim_config=sim).summary())
     if a.json:
         print(json.dumps(rows, indent=2))
         return 0

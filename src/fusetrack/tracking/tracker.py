@@ -194,6 +194,17 @@ class TrackerConfig(BaseModel):
     # (a shoe's size plus the camera's position noise) on this background distance [-].
     colour_radius_m: float = Field(0.2, gt=0)
     colour_background: float = Field(0.9, ge=0, le=1)
+    # A step with laser detections and no colour evidence of its own (the pipeline's laser step: its camera frames
+    # are steps of their own) judges the target's laser detections by the colour evidence of the last camera-only
+    # step (``reporting`` without the laser) when it is at most this old [s] (one frame period of a 10-15 Hz
+    # camera; None: off). Relative to the target's predicted place, where the evidence reads D_t: a detection where
+    # it reads D_j costs (D_j² − D_t²)/σ_B², the Eq. 17 log likelihood ratio of the target there against at its
+    # prediction (0 when D_j ≤ D_t), and is not the target's when D_j² − D_t² > colour_gate². A flat evidence
+    # (colour confidence 0: D = 1 everywhere) or a prediction out of the image (D_t = 1) costs nothing; a
+    # detection out of the image (D_j = 1) while the prediction is in it is refused when D_t² < 1 − colour_gate².
+    # Why: on the realistic crossing (seed 1) the leg detector paired A's leg with B's, 0.15-0.36 m towards B, in
+    # a camera gap; the target took that detection and walked onto B (docs/vision.md, § Issue 10 round 5).
+    laser_colour_age_s: float | None = Field(0.1, gt=0)
 
     @field_validator("llr_free_space_bins")
     @classmethod
@@ -271,6 +282,7 @@ class Tracker:
         self._last_stamp: int | None = None
         self._input_index: list[int] = []  # this step's kept detections → their index in the caller's list
         self._distances: dict[tuple[int, int], tuple] = {}
+        self._last_colour: tuple[int, ColourEvidence] | None = None  # (stamp, evidence) of the last step with one
         # probe the name now so a typo fails at construction, not at the first detection
         make_filter(filter_name, n_particles, self.filter_config, np.random.default_rng(0))
 
@@ -331,6 +343,7 @@ class Tracker:
         if self._last_stamp is not None and stamp_ns < self._last_stamp:
             raise input_error("tracker", f"stamp {stamp_ns} ns is before the previous step's {self._last_stamp} ns")
         self._last_stamp = stamp_ns
+        reporting = None if reporting is None else tuple(reporting)
         self._distances = {}  # this step's D_B, (id(model), id(histogram)) → (model, histogram, D_B)
         cfg = self.config
         pose_arr = laser_pose.as_array()
@@ -352,12 +365,19 @@ class Tracker:
         # the target's colour at each laser detection's place: a leg pair made of the target's and a
         # neighbour's leg (paper §5.4) lies where the target's shoes are not
         laser_colour: dict[int, float] = {}
+        relative = False  # laser_colour relative to the target's predicted place (laser_colour_age_s)
         if colour is not None and laser_idx:
             from fusetrack.filters.models import range_bearing_to_position
 
             xy = np.array([range_bearing_to_position(dets[i].measurement.z, np.eye(2), pose_arr)[0] for i in laser_idx])
             laser_colour = dict(zip(laser_idx, np.asarray(colour(xy), dtype=np.float64).tolist(), strict=True))
-        free_laser = self._assign(active, dets, laser_idx, pose_arr, assigned, laser_colour)
+        elif colour is None and laser_idx and self._last_colour is not None and cfg.laser_colour_age_s is not None \
+                and (stamp_ns - self._last_colour[0]) * _NS <= cfg.laser_colour_age_s:
+            laser_colour = self._relative_laser_colour(active, dets, laser_idx, pose_arr, self._last_colour[1])
+            relative = True
+        if colour is not None and reporting is not None and LASER not in reporting:
+            self._last_colour = (stamp_ns, colour)  # a camera frame's step of its own (the pipeline's)
+        free_laser = self._assign(active, dets, laser_idx, pose_arr, assigned, laser_colour, relative)
         free_cam = self._assign(active, dets, cam_idx, pose_arr, assigned, {})
 
         # one filter update per track with everything it got
@@ -453,6 +473,31 @@ class Tracker:
         P = np.asarray(est.covariance, dtype=np.float64)[:2, :2]
         return zp, J @ P @ J.T
 
+    def _relative_laser_colour(
+        self,
+        active: list[_Managed],
+        dets: list[Detection],
+        laser_idx: list[int],
+        pose: NDArray[np.float64],
+        evidence: ColourEvidence,
+    ) -> dict[int, float]:
+        """The target's colour cost of each laser detection (TrackerConfig.laser_colour_age_s) under an earlier
+        step's colour evidence (positions (N, 2) in the tracking frame → D_B (N,)): ``sqrt(max(D_j² − D_t², 0))``
+        with D_t the evidence at the target's predicted position, so that ``associate``'s colour cost
+        (·/σ_B)² is the Eq. 17 log likelihood ratio of the detection's place against the prediction's; {} when
+        no active track is the target."""
+        from fusetrack.filters.models import range_bearing_to_position
+
+        target = next((t for t in active if t.id == self.target_id), None)
+        if target is None:
+            return {}
+        xy = np.array([range_bearing_to_position(dets[i].measurement.z, np.eye(2), pose)[0] for i in laser_idx])
+        d = np.asarray(evidence(np.vstack([self._estimate(target).mean[None, :2], xy])), dtype=np.float64)
+        if not np.all(np.isfinite(d)):
+            return {}
+        rel = np.sqrt(np.maximum(d[1:] ** 2 - d[0] ** 2, 0.0))
+        return dict(zip(laser_idx, rel.tolist(), strict=True))
+
     def _evidence_from_camera(
         self, dets: list[Detection], cam_idx: list[int], pose: NDArray[np.float64]
     ) -> ColourEvidence | None:
@@ -523,8 +568,12 @@ class Tracker:
         pose: NDArray[np.float64],
         assigned: dict[int, list[int]],
         at_detection: dict[int, float],
+        relative: bool = False,
     ) -> list[int]:
-        """Associate the detections ``idx`` to ``tracks``; records pairs in ``assigned``; returns the free ones."""
+        """Associate the detections ``idx`` to ``tracks``; records pairs in ``assigned``; returns the free ones.
+        ``relative``: ``at_detection`` is relative to the target's own place (:meth:`_relative_laser_colour`), so
+        the other tracks pay no colour cost for those detections (a cost of 0 is "as good as the prediction", not
+        "matches the reference")."""
         if not idx:
             return []
         if not tracks:
@@ -537,7 +586,7 @@ class Tracker:
         # a track without a colour model for a detection that others can judge by colour pays a neutral
         # cost (as if its D_B were target_match): no colour must not beat a good colour
         judged = np.any(np.isfinite(cd), axis=0, keepdims=True)
-        cd = np.where(np.isnan(cd) & judged, self.config.target_match, cd)
+        cd = np.where(np.isnan(cd) & judged, 0.0 if relative else self.config.target_match, cd)
         res = associate(
             zp, s, zd, cd if np.any(np.isfinite(cd)) else None,
             gate=self.config.gate_chi2, colour_sigma=self.config.colour_sigma, colour_gate=self.config.colour_gate,
