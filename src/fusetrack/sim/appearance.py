@@ -255,7 +255,8 @@ class RealisticLook:
             if w.person_id != target:
                 self.people[w.person_id] = draw_person_look(rng)
         target_rng = np.random.default_rng(np.random.SeedSequence(int(run.seed), spawn_key=(APPEARANCE_STREAM, 2)))
-        self.people[target] = draw_person_look(target_rng, self.settings.target_class)
+        if run.scenario.walkers:  # the calibration session has nobody
+            self.people[target] = draw_person_look(target_rng, self.settings.target_class)
         kind = self.settings.floor
         if kind == "random":
             kind = ("tiles", "wood", "carpet")[int(room.integers(3))]
@@ -266,7 +267,10 @@ class RealisticLook:
 
     # ------------------------------------------------------------------ per run
     def _make_clutter(self, rng: np.random.Generator) -> list[Box]:
-        """A bag, a cable and a mat beside the target's path (0.45-0.8 m to its side), in shoe-like colours."""
+        """A bag, a cable and a mat beside the target's path (0.45-0.8 m to its side), in shoe-like colours; none in
+        a scenario without people (the calibration session: no path to put them beside)."""
+        if not self.run.scenario.walkers:
+            return []
         target = self.run.scenario.target
         length = float(np.asarray(target.centre_arc(self.run.duration_s)))  # what he walks in the run [m]
         dark = [s.upper for s in SHOE_PALETTE if s.shade_class == "dark"]
@@ -326,7 +330,8 @@ class RealisticLook:
         for b in scene.boxes:
             pid = _person_of(b.owner)
             boxes += _shoe_boxes(b, self.people[pid].shoe) if pid in self.people else [b]
-        return Scene(walls=scene.walls, cylinders=cylinders, boxes=boxes + self.clutter,
+        # the faces too (the calibration board): a Scene rebuilt without them lost the board
+        return Scene(walls=scene.walls, cylinders=cylinders, boxes=boxes + self.clutter, faces=scene.faces,
                      floor_tile=self.floor_tile, floor_tile_size=self.floor_tile_size, light=scene.light)
 
     def effects(self, t_s: float) -> FrameEffects:

@@ -203,7 +203,7 @@ class TrackerConfig(BaseModel):
     # (colour confidence 0: D = 1 everywhere) or a prediction out of the image (D_t = 1) costs nothing; a
     # detection out of the image (D_j = 1) while the prediction is in it is refused when D_t² < 1 − colour_gate².
     # Why: on the realistic crossing (seed 1) the leg detector paired A's leg with B's, 0.15-0.36 m towards B, in
-    # a camera gap; the target took that detection and walked onto B (docs/vision.md, § Issue 10 round 5).
+    # a camera gap; the target took that detection and walked onto B (docs/vision.md, § The crossing, session 8).
     laser_colour_age_s: float | None = Field(0.1, gt=0)
 
     @field_validator("llr_free_space_bins")
