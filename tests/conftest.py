@@ -36,8 +36,11 @@ CROSSING = ("two-rooms-crossing", 5, 25.0)
 @pytest.fixture(scope="session")
 def crossing_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """``fusetrack simulate`` of :data:`CROSSING` (laser, camera, odometry, tf, truth) as a ROS 2 bag."""
+    from fusetrack.experiments.paper import paper_sim_config
     from fusetrack.sim.run import simulate
 
     out = tmp_path_factory.mktemp("crossing")
-    simulate(*CROSSING, out / "sim")
+    # the demo's conditions, the plain camera look (the paper's; the simulator's default is the realistic one): the
+    # tests compare it with the paper experiment's in-memory run and its given shoe model
+    simulate(*CROSSING, out / "sim", config=paper_sim_config())
     return out / "sim" / "bag"

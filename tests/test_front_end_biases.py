@@ -189,7 +189,7 @@ def test_walking_direction_from_positions() -> None:
     assert short.direction() is None  # too few positions
 
 
-@pytest.mark.slow  # 150 frames of the default look rendered
+@pytest.mark.slow  # 150 frames of the plain look rendered
 def test_rendered_turn_walking_direction_against_the_truth() -> None:
     """The front end's own walking direction on rendered frames (two-rooms seed 2, 40-50 s, every 15 Hz frame: the
     person turns and walks across and towards the camera). Against the simulator's truth, the shoe-geometry
@@ -198,7 +198,9 @@ def test_rendered_turn_walking_direction_against_the_truth() -> None:
     from fusetrack.experiments.fused_tracking import shoe_reference as given_reference
     from fusetrack.geometry.se2 import Pose2D
 
-    reader = SimulationReader("two-rooms", seed=2, duration_s=51.0)
+    # the plain look: shoe_reference's red shoes (the simulator's default is the realistic look)
+    reader = SimulationReader("two-rooms", seed=2, duration_s=51.0,
+                              config=SimConfig.model_validate({"camera": {"look": "plain"}}))
     cfg = reader.config
     ref = given_reference(reader.run.scenario.target.shoe_color, cfg)
     info = reader.camera().camera_info(0)

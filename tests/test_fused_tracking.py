@@ -15,9 +15,13 @@ from fusetrack.sim.config import SimConfig
 from fusetrack.sim.scenario import PALETTE
 from fusetrack.vision.colour import bhattacharyya
 
+#: The plain camera look (the paper's conditions): the figures below are its. The simulator's default is the realistic
+#: look, on which the camera finds the target's shoes far less often (docs/manual.md's fused table).
+PLAIN = SimConfig.model_validate({"camera": {"look": "plain"}})
+
 
 def test_fpf_from_raw_sensors_keeps_the_person() -> None:
-    r = track_from_raw_sensors("two-rooms", seed=0, duration_s=20.0, filter_name="FPF")
+    r = track_from_raw_sensors("two-rooms", seed=0, duration_s=20.0, filter_name="FPF", sim_config=PLAIN)
     assert r.coverage >= 0.98
     assert r.mean_m < 0.10
     assert r.max_m < 0.30
@@ -32,7 +36,8 @@ def test_fpf_from_raw_sensors_keeps_the_person() -> None:
 
 
 def test_fpf_with_colour_does_not_follow_the_other_person_where_the_laser_does() -> None:
-    # crossing seed 5: the laser-only tracker takes person B for the target beside A (t ≈ 18-28 s)
+    # crossing seed 5: the laser-only tracker takes person B for the target beside A (t ≈ 18-28 s); the fused run on
+    # the simulator's default look (the realistic one: A's tan suede boots, B's grey trainers, D_B 0.91)
     laser = track_from_raw_laser("two-rooms-crossing", seed=5, duration_s=30.0, filter_name="LPF")
     assert laser.steps_on_other > 10
     fused = track_from_raw_sensors("two-rooms-crossing", seed=5, duration_s=30.0, filter_name="FPF")
@@ -42,7 +47,7 @@ def test_fpf_with_colour_does_not_follow_the_other_person_where_the_laser_does()
 
 
 def test_given_reference_matches_the_target_shoes_not_the_others() -> None:
-    cfg = SimConfig()
+    cfg = PLAIN
     red, blue = shoe_reference(PALETTE[0][0], cfg), shoe_reference(PALETTE[1][0], cfg)
     assert red.shape == (8, 8) and np.isclose(red.sum(), 1.0)
     assert bhattacharyya(red, blue) > 0.9

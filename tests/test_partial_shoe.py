@@ -11,6 +11,7 @@ import pytest
 
 from fusetrack.geometry.se2 import Pose2D
 from fusetrack.geometry.transform3d import Transform3D
+from fusetrack.sim.config import SimConfig
 from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
 from fusetrack.sim.reader import SimulationReader
 from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
@@ -47,7 +48,9 @@ def test_part_hidden_shoe_model_is_calibrated_on_the_turn() -> None:
     without it, the mean error at most 0.8× the model-free one."""
     from fusetrack.experiments.fused_tracking import shoe_reference
 
-    reader = SimulationReader("two-rooms", seed=0, duration_s=21.0)
+    # the plain look: shoe_reference's red shoes (the simulator's default is the realistic look)
+    reader = SimulationReader("two-rooms", seed=0, duration_s=21.0,
+                              config=SimConfig.model_validate({"camera": {"look": "plain"}}))
     cfg = reader.config
     ref = shoe_reference(reader.run.scenario.target.shoe_color, cfg)
     info = reader.camera().camera_info(0)

@@ -167,3 +167,14 @@ def test_swinging_shoe_is_blurred_along_its_motion(camera: SimCamera, look) -> N
 
     assert edge_width(sharp) <= 4
     assert edge_width(blurred) >= 0.8 * n  # two edges, each spread over ~0.8 n px
+
+
+def test_the_realistic_look_is_the_default_and_the_paper_pins_the_plain_one() -> None:
+    # issue 10: every scenario renders the realistic look unless told; the paper's runs keep its own conditions
+    from fusetrack.experiments.paper import PAPER_LOOK, paper_sim_config
+
+    assert SimConfig().camera.look == "realistic"
+    assert PAPER_LOOK == "plain" and paper_sim_config().camera.look == "plain"
+    given = paper_sim_config({"camera": {"rate_hz": 7.5}, "people": {"speed_mps": 0.4}})
+    assert given.camera.look == "plain" and given.camera.rate_hz == 7.5 and given.people.speed_mps == 0.4
+    assert paper_sim_config({"camera": {"look": "realistic"}}).camera.look == "realistic"  # a task may give one

@@ -67,10 +67,13 @@ def test_walking_tracks_are_the_confirmed_walking_ones_predicted_to_the_stamp() 
 
 
 def _turn_frames(seed: int, t0: float, t1: float):  # noqa: ANN202 - a generator of (t, laser pose, truth, image)
+    from fusetrack.sim.config import SimConfig
     from fusetrack.sim.mount import laser_mount_pose2d
     from fusetrack.sim.reader import SimulationReader
 
-    reader = SimulationReader("two-rooms", seed=seed, duration_s=t1 + 0.5)
+    # the plain look (the red shoes of shoe_reference; the simulator's default is the realistic one)
+    reader = SimulationReader("two-rooms", seed=seed, duration_s=t1 + 0.5,
+                              config=SimConfig.model_validate({"camera": {"look": "plain"}}))
     laser_in_base = laser_mount_pose2d(reader.config)
     target = reader.run.scenario.target
     for t in reader.camera_times[(reader.camera_times >= t0) & (reader.camera_times <= t1)]:
@@ -79,7 +82,7 @@ def _turn_frames(seed: int, t0: float, t1: float):  # noqa: ANN202 - a generator
         yield float(t), laser, target.truth(np.array([t]))[0], image, reader
 
 
-@pytest.mark.slow  # 42 frames of the default look rendered
+@pytest.mark.slow  # 42 frames of the plain look rendered
 def test_a_tracks_heading_gives_the_shoes_yaw_after_a_turn() -> None:
     """two-rooms seed 2, 43.0-45.8 s: the person turns (heading 168° → −175°, 43.5-44.2 s) while the camera gives no
     detection (44.0-44.7 s), so afterwards the front end has fewer than ``walking_min_frames`` Z_C in its window, no
@@ -149,6 +152,7 @@ def test_the_pipeline_gives_the_front_end_the_trackers_walking_tracks(monkeypatc
     ``tracker_heading="off"`` none is given."""
     from fusetrack.evaluation.simulated import SimulatedTruth, shoe_reference
     from fusetrack.pipeline import CameraSetup, run_pipeline
+    from fusetrack.sim.config import SimConfig
     from fusetrack.sim.reader import CAMERA_INFO, IMAGE, SimulationReader
     from fusetrack.vision import frontend
     from fusetrack.vision.frontend import VisionConfig
@@ -163,7 +167,8 @@ def test_the_pipeline_gives_the_front_end_the_trackers_walking_tracks(monkeypatc
 
     monkeypatch.setattr(frontend.VisionFrontEnd, "push", recording)
     for mode in ("gaps", "off"):
-        reader = SimulationReader("two-rooms", 0, 6.0)
+        # the plain look: shoe_reference's shoes (the simulator's default is the realistic look)
+        reader = SimulationReader("two-rooms", 0, 6.0, config=SimConfig.model_validate({"camera": {"look": "plain"}}))
         truth = SimulatedTruth.simulate("two-rooms", 0, 6.0, reader.config)
         ref = shoe_reference(reader.run.scenario.target.shoe_color, reader.config)
         tracker = Tracker(TrackerConfig(), "FPF", 100, np.random.default_rng(0), target_reference=ref)

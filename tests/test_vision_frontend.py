@@ -224,9 +224,9 @@ def test_corrupt_or_wrong_images_raise_input_error(two_rooms: Frames, red: np.nd
     assert fe.push(grey) == [] and fe.last is None
 
 
-@pytest.mark.slow  # 43 frames of the default look rendered
+@pytest.mark.slow  # 43 frames of the plain look rendered
 def test_one_shoe_region_gives_no_detection_at_the_image_edge() -> None:
-    """The Fig. 8 run's turn at the left edge of the image (two-rooms seed 0, 40-45.7 s, the default look): the
+    """The Fig. 8 run's turn at the left edge of the image (two-rooms seed 0, 40-45.7 s, the plain look): the
     target walks across the view, one shoe hidden behind the near leg or outside the image. A single kept shoe
     region split in two puts T¹ and T² on one foot, so its midpoint is about half the feet's distance from the
     person (measured here: median 0.18 m off in 16 frames, the Fig. 8 run's largest peak); such frames give no
@@ -237,7 +237,7 @@ def test_one_shoe_region_gives_no_detection_at_the_image_edge() -> None:
     it gives Z_C, scored with the others."""
     from fusetrack.experiments.fused_tracking import shoe_reference as given_reference
 
-    reader = SimulationReader("two-rooms", seed=0, duration_s=46.0)
+    reader = SimulationReader("two-rooms", seed=0, duration_s=46.0, config=plain_look())
     cfg = reader.config
     fe = VisionFrontEnd(reader.camera().camera_info(0), camera_mount(cfg), laser_mount_pose2d(cfg),
                         given_reference(reader.run.scenario.target.shoe_color, cfg))

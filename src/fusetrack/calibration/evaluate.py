@@ -31,15 +31,17 @@ def rotation_error_deg(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def evaluate_calibration(
-    seed: int = 0, duration_s: float = 40.0, config_path: str | Path | None = None, per_placement: int = 5
+    seed: int = 0, duration_s: float = 40.0, config_path: str | Path | None = None, per_placement: int = 5,
+    *, config: Any = None,
 ) -> dict[str, Any]:
-    """Simulate a calibration session of ``duration_s`` [s] with ``seed``, calibrate it, compare with the truth."""
+    """Simulate a calibration session of ``duration_s`` [s] with ``seed``, calibrate it, compare with the truth.
+    ``config``: a :class:`fusetrack.sim.config.SimConfig` used instead of ``config_path``'s."""
     from fusetrack.calibration.session import calibrate_log
     from fusetrack.sim.calibration_board import BOARD
     from fusetrack.sim.mount import camera_mount, laser_mount
     from fusetrack.sim.reader import SimulationReader
 
-    cfg = load_sim_config(config_path)
+    cfg = config if config is not None else load_sim_config(config_path)
     t0 = time.perf_counter()
     reader = SimulationReader("calibration", seed=seed, duration_s=duration_s, config=cfg)
     cam = reader.camera()

@@ -1,7 +1,9 @@
 """``fusetrack demo`` / ``make demo``: the paper's Fig. 8 and §5.4 runs through the product's pipeline.
 
 1. Simulate the paper's two-room scenario (person at 0.25 m/s, robot behind, LMS-200 and camera) and write it
-   as a ROS 2 bag with a top view and camera frames (:func:`fusetrack.sim.run.simulate`).
+   as a ROS 2 bag with a top view and camera frames (:func:`fusetrack.sim.run.simulate`). Every run here has the
+   paper's conditions, the plain camera look (:data:`fusetrack.experiments.paper.PAPER_LOOK`), not the simulator's
+   realistic default.
 2. **Fig. 8**: that bag through the pipeline (:func:`fusetrack.pipeline.run_pipeline`: PMICP localisation and
    map, 3-scan motion, the paper's leg detector, the shoe detector, contact points, the tracker) with FPF, LPF,
    VPF, BF (N = 100), EKF and CI, each scored against the simulator's truth
@@ -27,7 +29,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from fusetrack.experiments.paper import CROSSING_SEED, fig8_diagnosis, map_runs, plot_fig8, plot_fig9, run_once
+from fusetrack.experiments.paper import (
+    CROSSING_SEED,
+    PAPER_LOOK,
+    fig8_diagnosis,
+    map_runs,
+    paper_sim_config,
+    plot_fig8,
+    plot_fig9,
+    run_once,
+)
 
 N_PARTICLES = 100  # the paper's Fig. 8 run [-]
 FIG8_FILTERS = ("FPF", "LPF", "VPF", "BF", "EKF", "CI")
@@ -66,7 +77,8 @@ def run_demo(out_dir: Path, seed: int = 1, duration_s: float = 60.0, workers: in
     shutil.rmtree(out / "sim" / "bag", ignore_errors=True)
     shutil.rmtree(out / "track", ignore_errors=True)
     print("== 1. simulate the two-room scenario ==")
-    print(simulate("two-rooms", seed, duration_s, out / "sim"))
+    # the paper's conditions: the plain camera look (paper.PAPER_LOOK), not the simulator's realistic default
+    print(simulate("two-rooms", seed, duration_s, out / "sim", config=paper_sim_config()))
     bag = out / "sim" / "bag"
     fig8 = {"scenario": "two-rooms", "seed": seed, "duration_s": duration_s, "bag": str(bag),
             "members": _members(), "keep": tuple(_key(f) for f in FIG8_FILTERS)}
@@ -124,6 +136,7 @@ def run_demo(out_dir: Path, seed: int = 1, duration_s: float = 60.0, workers: in
                         "fig8": {k: v for k, v in fig8.items() if k != "keep"},
                         "crossing": {k: v for k, v in crossing.items() if k != "keep"},
                         "detector": "paper (Fig. 8, §5.4); learned (fusetrack track)",
+                        "camera_look": f"{PAPER_LOOK} (the paper's conditions; the simulator's default is realistic)",
                         "stages": "fusetrack config dump --detector paper"}, f, sort_keys=False)
     summary["elapsed_s"] = round(time.perf_counter() - t_start, 1)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

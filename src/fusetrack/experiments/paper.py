@@ -19,6 +19,8 @@ feeds a :class:`TrackerGroup` of trackers, one per filter and particle count.
   (the seed where the laser alone pairs A's and B's legs): FPF with the shoe colour against the laser alone
   (LPF) and the colour-blind FPF.
 * **The shoe model** is given, as in the paper: :func:`fusetrack.experiments.fused_tracking.shoe_reference`.
+* **The camera look** is pinned to the plain one (:data:`PAPER_LOOK`: the paper's conditions, distinct saturated
+  shoes), whatever the simulator's default (the realistic look since issue 10): :func:`paper_sim_config`.
 * **The camera mount** is the simulator's (``/tf_static``), or a laser-camera calibration when ``extrinsics``
   is given (the report says which).
 * ``paths``: the target walks a real pedestrian track from an ETH/UCY file (``frame ped_id x y``), fitted into
@@ -63,6 +65,10 @@ PARTICLES = (5, 10, 50, 100, 200)
 QUICK_PARTICLES = (10, 100)
 FIG8_PARTICLES = 100
 CROSSING_SEED = 5  # the demo's §5.4 seed: the laser alone pairs A's and B's legs there
+#: The camera look of every run here (and of the demo's): the paper's conditions, distinct saturated shoes on a plain
+#: floor, which its Tables and Figs are reproduced on. The simulator's default is the realistic look (issue 10,
+#: docs/camera.md); a task's ``sim_config`` may still give a look of its own.
+PAPER_LOOK = "plain"
 #: SPEC §5's claims, with the criterion used for the vague ones.
 VPF_NOT_MUCH_WORSE = 1.35  # "VPF is not much worse than LPF": VPF/LPF at most this (the paper's: 1.14-1.34)
 EKF_ABOUT_EQUAL = 0.10  # "FPF ≈ EKF at N = 50": within 10 %
@@ -121,16 +127,25 @@ class _Fig8Scorer(SimulatedScorer):
             self.fused_laser[k].append(target is not None and bool(target.detections) and self.uses_laser[k])
 
 
+def paper_sim_config(sim_config: dict | None = None) -> Any:
+    """The simulator's settings of a paper run: ``sim_config`` (a dict of :class:`~fusetrack.sim.config.SimConfig`
+    sections) with the camera's look :data:`PAPER_LOOK` unless it gives one."""
+    from fusetrack.sim.config import SimConfig
+
+    data = dict(sim_config or {})
+    camera = {"look": PAPER_LOOK, **dict(data.get("camera") or {})}
+    return SimConfig.model_validate({**data, "camera": camera})
+
+
 def run_once(task: dict) -> dict:
     """One simulated run through the pipeline with a group of trackers (module doc); JSON-ready scores per
     member, and with ``keep`` the series (stamps, estimates, truth, map) of the members it names."""
-    from fusetrack.evaluation.simulated import shoe_reference
+    from fusetrack.evaluation.simulated import given_reference
     from fusetrack.pipeline import CameraSetup
-    from fusetrack.sim.config import SimConfig
     from fusetrack.sim.reader import CAMERA_INFO, IMAGE, SimulationReader
 
     scenario, seed, duration_s = task["scenario"], int(task["seed"]), float(task["duration_s"])
-    config = SimConfig.model_validate(task.get("sim_config") or {})
+    config = paper_sim_config(task.get("sim_config"))  # the paper's plain look unless the task gives one
     members = [Member(*m) for m in task["members"]]
     sim = SimulationReader(scenario, seed, duration_s, config=config)
     reader = sim
@@ -139,7 +154,8 @@ def run_once(task: dict) -> dict:
 
         reader = open_reader(task["bag"])
     truth = SimulatedTruth.simulate(scenario, seed, duration_s, sim.config)
-    reference = shoe_reference(sim.run.scenario.target.shoe_color, sim.config)
+    # the given shoe model of the run's look (the plain look's: a patch of the target's shoe colour)
+    reference = given_reference(sim, sim.run.scenario.target_id)
     trackers = []
     for k, m in enumerate(members):
         # a laser-only filter gets no camera step, so no colour either (its target is the laser's choice)
@@ -464,7 +480,7 @@ def calibrate_simulated(path: Path, seed: int, duration_s: float) -> tuple[dict,
     from fusetrack.calibration.evaluate import evaluate_calibration
     from fusetrack.geometry.transform3d import Transform3D
 
-    r = evaluate_calibration(seed=seed, duration_s=duration_s)
+    r = evaluate_calibration(seed=seed, duration_s=duration_s, config=paper_sim_config())
     est = Transform3D.from_quaternion(r["estimate"]["translation"], r["estimate"]["rotation_xyzw"])
     sigma = np.r_[r["sigma_translation_m"], np.radians(r["sigma_rotation_deg"])]
     path.write_text(yaml.safe_dump({

@@ -168,12 +168,11 @@ class CameraConfig(_Section):
     noise_sigma: float = Field(3.0, ge=0.0)  # image noise std [grey levels of 255]
     lighting_variation: float = Field(0.15, ge=0.0, lt=1.0)  # amplitude of the light level's slow drift [-]
     jpeg_quality: int = Field(90, ge=10, le=100)  # [-] of the plain look (the realistic look has its own)
-    # "realistic": the appearance model of fusetrack.sim.appearance (real shoe and trouser palettes, floors,
-    # floor clutter, contact shadows, motion blur, auto-exposure, vignetting, JPEG 75); "plain": saturated
-    # flat-coloured shoes on the speckled floor (the look before issue 10). Still "plain" by default: the fused
-    # pipeline does not hold on the realistic look yet (docs/vision.md, "Not done"); fusetrack evaluate vision
-    # uses the realistic one.
-    look: Literal["realistic", "plain"] = "plain"
+    # "realistic" (the default, issue 10): the appearance model of fusetrack.sim.appearance (real shoe and trouser
+    # palettes, floors, floor clutter, contact shadows, motion blur, auto-exposure, vignetting, JPEG 75); "plain":
+    # saturated flat-coloured shoes on the speckled floor (the look before issue 10), which fusetrack experiment
+    # paper and fusetrack demo pin (the paper's conditions: fusetrack.experiments.paper.PAPER_LOOK).
+    look: Literal["realistic", "plain"] = "realistic"
     realistic: RealisticLookConfig = Field(default_factory=lambda: RealisticLookConfig())
 
     def distortion(self) -> list[float]:

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from fusetrack.errors import InputError
 from fusetrack.messages import CompressedImage, LaserScan
-from fusetrack.sim.config import dump_sim_config, load_sim_config
+from fusetrack.sim.config import SimConfig, dump_sim_config, load_sim_config
 from fusetrack.sim.reader import IMAGE, SCAN, SimulationReader
 from fusetrack.sim.truth import TruthRun, truth_at
 
@@ -106,15 +106,18 @@ def simulate(
     out_dir: Path = Path("out/sim"),
     config_path: Path | None = None,
     with_camera: bool = True,
+    *,
+    config: SimConfig | None = None,
 ) -> str:
-    """Simulate and write the run into ``out_dir``; returns a one-paragraph summary.
+    """Simulate and write the run into ``out_dir``; returns a one-paragraph summary. ``config``: the settings
+    (a :class:`~fusetrack.sim.config.SimConfig`) instead of ``config_path``'s.
 
     Raises :class:`InputError` (unknown scenario, existing bag folder) or
     :class:`fusetrack.errors.ConfigError` (bad ``config_path``) before writing anything.
     """
     from fusetrack.io.writer import BagWriter
 
-    config = load_sim_config(config_path)
+    config = config if config is not None else load_sim_config(config_path)
     out = Path(out_dir)
     bag_path = out / "bag"
     if bag_path.exists():
