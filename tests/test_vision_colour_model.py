@@ -79,6 +79,54 @@ def test_shoe_posterior_closed_form() -> None:
     assert np.isclose(p[3, 5], 0.05 / 0.55) and colour_confidence(q, p, 0.3) == 0.0
 
 
+def test_graded_confidence_closed_form() -> None:
+    """Round 7: each bin's grade is a linear ramp in the posterior's log-odds, 1/2 at the threshold, over ± w; the
+    image histogram I of each bin is built here from the log-odds wanted (p = π q / (π q + I): I = π q e^-ℓ)."""
+    prior, t, w = 0.05, 0.3, 0.27
+    lt = np.log(t / (1 - t))
+    q = np.zeros((M + 1, M))
+    q[3, 5], q[M, 0], q[2, 2], q[6, 1] = 0.4, 0.3, 0.2, 0.1
+    offsets = {(3, 5): 0.0, (M, 0): -0.135, (2, 2): 1.0, (6, 1): -1.0}  # at t, w/2 below, far above, far below
+    img = np.zeros_like(q)
+    for (i, j), d in offsets.items():
+        img[i, j] = prior * q[i, j] * np.exp(-(lt + d))
+    img[M, 4] = 1.0 - img.sum()  # the floor
+    p = shoe_posterior(q, img, prior)
+    for (i, j), d in offsets.items():
+        assert np.isclose(np.log(p[i, j] / (1 - p[i, j])), lt + d)
+    # grades 1/2, 1/4, 1, 0
+    assert np.isclose(colour_confidence(q, p, t, w), 0.4 * 0.5 + 0.3 * 0.25 + 0.2 * 1.0 + 0.1 * 0.0)
+    # margin 0: the threshold count (p ≥ t: the bin at t, and the one above)
+    assert np.isclose(colour_confidence(q, p, t), 0.4 + 0.2)
+    # a bin the image lacks, or the reference does not have, counts nothing; an empty reference gives 0
+    assert colour_confidence(np.zeros_like(q), p, t, w) == 0.0
+
+
+def test_graded_confidence_moves_little_between_frames_differing_by_camera_noise() -> None:
+    """Round 7: the realistic crossing's seed 1 at 30 s, where the target's one value bin sits at the threshold
+    (0.02 below it in log-odds: the step reads 0.00 here, 1.00 at 20 s and 35 s). Four renderings of the same
+    frame, each with its own noise: the graded confidence stays within 0.1 of each other (the criterion the
+    default margin was set by; dev set measured at most 0.027), and strictly inside (0, 1)."""
+    from fusetrack.evaluation.vision import _reference_of
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.reader import SimulationReader
+    from fusetrack.vision.frontend import _pixels_of
+    from fusetrack.vision.shoes import colour_frame, likelihood_table
+
+    cfg = SimConfig()
+    cfg.camera.look = "realistic"
+    reader = SimulationReader("two-rooms-crossing", 1, 60.0, cfg)
+    ref = _reference_of(reader, reader.run.scenario.target_id)
+    t = float(reader.camera_times[np.searchsorted(reader.camera_times, 30.0)])
+    sc = ShoeConfig()
+    cs = []
+    for k in range(4):
+        jpeg = reader.image_at(t, np.random.default_rng(100 + k))
+        cs.append(likelihood_table(colour_frame(_pixels_of(jpeg), sc.bins), ref / ref.sum(), sc)[2])
+    assert max(cs) - min(cs) <= 0.1, cs
+    assert 0.0 < min(cs) and max(cs) < 1.0, cs
+
+
 def test_shoe_on_a_floor_of_its_own_colour_is_not_detected_and_gives_no_colour_evidence() -> None:
     rng = np.random.default_rng(2)
     red = (30, 30, 200)

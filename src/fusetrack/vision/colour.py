@@ -249,13 +249,27 @@ def shoe_posterior(reference: ArrayLike, image_histogram: ArrayLike, prior: floa
         return np.where(den > 0, num / den, 0.0)
 
 
-def colour_confidence(reference: ArrayLike, posterior: ArrayLike, threshold: float) -> float:
-    """The share [0, 1] of the target's colour distribution that this image still shows as shoe: ``Σ q`` over the
-    bins whose :func:`shoe_posterior` reaches ``threshold``. 1: every shoe colour is distinctive here; 0: the floor,
-    the trousers or another person have them all (colour cannot tell the target)."""
+def colour_confidence(reference: ArrayLike, posterior: ArrayLike, threshold: float, margin: float = 0.0) -> float:
+    """The share [0, 1] of the target's colour distribution that this image still shows as shoe: ``Σ q g / Σ q`` over
+    the reference's bins, with ``g`` each bin's grade from its :func:`shoe_posterior` p against ``threshold`` t.
+
+    ``margin`` w [-, log-odds] = 0: ``g = 1`` where p ≥ t, else 0 (a threshold count). w > 0: a linear ramp in the
+    posterior's log-odds, ``g = clip(1/2 + (logit p − logit t) / (2 w), 0, 1)``: 1/2 at the threshold, 1 from w
+    above it, 0 from w below. logit p = ln(π q / I) moves with the image histogram's log ln I alone, so a frame that
+    differs from another by camera noise moves each bin's g by at most |Δ ln I| / (2 w), and c by at most that
+    (q-weighted): a colour at the threshold no longer turns c from 1 to 0 between frames. 1: every shoe colour is
+    distinctive here; 0: the floor, the trousers or another person have them all (colour cannot tell the target)."""
     q = np.asarray(reference, dtype=np.float64)
     total = q.sum()
-    return float(q[np.asarray(posterior) >= threshold].sum() / total) if total > 0 else 0.0
+    if total <= 0:
+        return 0.0
+    p = np.asarray(posterior, dtype=np.float64)
+    if margin <= 0:
+        return float(q[p >= threshold].sum() / total)
+    with np.errstate(divide="ignore"):
+        logit = np.log(p) - np.log1p(-np.minimum(p, 1.0 - 1e-12))  # p = 0 (a bin the image lacks): -inf, g = 0
+    g = np.clip(0.5 + (logit - (math.log(threshold) - math.log1p(-threshold))) / (2.0 * margin), 0.0, 1.0)
+    return float((q * g).sum() / total)
 
 
 def back_project(

@@ -47,6 +47,11 @@ from fusetrack.vision.colour import (
     shoe_posterior,
 )
 
+# ShoeConfig.confidence_margin's default: the camera's noise in a bin's log-odds, q-weighted 95th percentile over
+# frame pairs differing only by noise (dev set, Round 7, docs/vision.md: 0.054), over 2 × 0.1 (c moves at most
+# 0.1) [-, log-odds].
+CONFIDENCE_MARGIN = 0.27
+
 
 class ShoeConfig(BaseModel):
     """Settings of the shoe detector (units in the comments)."""
@@ -69,6 +74,13 @@ class ShoeConfig(BaseModel):
     # Below this colour confidence (the share of the reference this image can show as shoe) nothing is detected:
     # the colour cannot tell the target from the floor here (no detection rather than a guess) [-].
     min_confidence: float = Field(0.25, ge=0, le=1)
+    # The confidence is graded (vision.colour.colour_confidence): each reference bin counts from 0 to 1 along a ramp
+    # of this half-width in the posterior's log-odds around posterior_threshold, not as a step at it; 0: the step
+    # (the threshold count before Round 7). A bin's log-odds moves with ln I, the image histogram's log, alone;
+    # Round 7 (docs/vision.md) measured its change between two renderings of one frame differing only by camera
+    # noise and JPEG (dev set, the reference's bins near the threshold, q-weighted 95th percentile) and set the
+    # half-width so that this change moves c by at most 0.1 [-, log-odds].
+    confidence_margin: float = Field(CONFIDENCE_MARGIN, ge=0)
     # Shape prior (vision.shoe_prior, used by the front end, which knows the ground projection): the largest shoe,
     # a box this long, wide and high [m], at a region's floor contact bounds the region's image size; a region
     # smaller than min_shoe_fill of that envelope's area is a speck [-]; the two shoes' floor contacts are at most
@@ -390,17 +402,19 @@ def likelihood_table(
     value = ref.shape[0] == ref.shape[1] + 1
     if isinstance(hsv, ColourFrame):
         # once per frame, reference and setting: the detector and the colour evidence both ask for it
-        key = (ref.shape, ref.tobytes(), config.background_prior, config.posterior_threshold)
+        key = (ref.shape, ref.tobytes(), config.background_prior, config.posterior_threshold, config.confidence_margin)
         cached = hsv._likelihood.get(key)
         if cached is None:
             post = shoe_posterior(ref, hsv.image_histogram(value), config.background_prior)
-            cached = (post, config.posterior_threshold, colour_confidence(ref, post, config.posterior_threshold))
+            cached = (post, config.posterior_threshold,
+                      colour_confidence(ref, post, config.posterior_threshold, config.confidence_margin))
             hsv._likelihood[key] = cached
         return cached
     small = np.ascontiguousarray(hsv[::2, ::2])  # the image's colour distribution: every other pixel is plenty
     img_hist = colour_histogram(small, None, config.bins, value, prepared=prepared)
     post = shoe_posterior(ref, img_hist, config.background_prior)
-    return post, config.posterior_threshold, colour_confidence(ref, post, config.posterior_threshold)
+    return post, config.posterior_threshold, colour_confidence(ref, post, config.posterior_threshold,
+                                                              config.confidence_margin)
 
 
 def occupied_cells(region: ShoeRegion, cell_px: int, min_fill: float) -> NDArray[np.int64]:
