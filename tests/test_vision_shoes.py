@@ -152,6 +152,15 @@ def test_bad_images_raise_input_error(red_ref: np.ndarray, bad: object) -> None:
         detect_shoes(bad, red_ref)
 
 
+def test_a_reference_of_another_bin_count_is_refused_by_name() -> None:
+    """A reference learned with other bins than the detector's (e.g. a 12-bin file under the default 8 bins) is one
+    clear InputError naming both shapes, not a broadcasting error from inside numpy."""
+    ref12 = np.zeros((12, 12))
+    ref12[0, 11] = 1.0
+    with pytest.raises(InputError, match=r"expected shape \(8, 8\) or \(9, 8\) for 8 bins, got \(12, 12\)"):
+        detect_shoes(np.zeros((48, 64, 3), np.uint8), ref12, ShoeConfig())
+
+
 def test_pair_choice_by_the_whole_colour_of_the_boxes() -> None:
     """Two pairs of black shoes on a grey floor: the target's plain black, a second person's larger and with a white
     logo in each (a colour the target's reference lacks). The detector's regions are the black pixels of both (the

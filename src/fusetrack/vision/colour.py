@@ -561,10 +561,13 @@ class ColourFrame:
         return self._image_hist[value]
 
 
-def check_reference(reference: ArrayLike) -> NDArray[np.float64]:
-    """``reference`` as float64 (m, m) or (m + 1, m), m ≥ 2, finite, non-negative, not all zero; else
-    :class:`InputError`."""
+def check_reference(reference: ArrayLike, bins: int | None = None) -> NDArray[np.float64]:
+    """``reference`` as float64 (m, m) or (m + 1, m), m ≥ 2 (m = ``bins`` when given: the detector's own bin
+    count), finite, non-negative, not all zero; else :class:`InputError`."""
     ref = np.asarray(reference, dtype=np.float64)
+    if bins is not None and ref.shape not in ((bins, bins), (bins + 1, bins)):
+        raise InputError(f"reference histogram: expected shape ({bins}, {bins}) or ({bins + 1}, {bins}) for {bins} "
+                         f"bins, got {ref.shape}")
     if ref.ndim != 2 or ref.shape[1] < 2 or ref.shape[0] not in (ref.shape[1], ref.shape[1] + 1):
         raise InputError(f"reference histogram: expected shape (m, m) or (m + 1, m), got {ref.shape}")
     key = (ref.shape, ref.tobytes())  # the same reference is checked several times a frame: once is enough

@@ -29,7 +29,7 @@ from fusetrack.geometry.se2 import Pose2D, rotate_translate, rotation_matrix, wr
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import Detection
-from fusetrack.vision.colour import ColourFrame, back_project, check_image, remember
+from fusetrack.vision.colour import ColourFrame, check_image, check_reference, remember
 from fusetrack.vision.projection import (
     box_silhouette_areas,
     check_intrinsics,
@@ -344,14 +344,8 @@ class VisionFrontEnd:
         x, y, t = np.asarray(self._base_to_laser.as_array(), dtype=np.float64).reshape(3)
         self._to_laser_terms = (x, y, np.cos(t), np.sin(t))
         self._camera_T_base = base_T_camera_optical.inverse()
-        ref = np.asarray(reference_histogram, dtype=np.float64)
-        b = self.config.shoes.bins
-        if ref.shape not in ((b, b), (b + 1, b)):
-            raise InputError(
-                f"reference histogram: expected shape ({b}, {b}) or ({b + 1}, {b}) for {b} bins, got {ref.shape}"
-            )
-        self.reference = ref / ref.sum() if ref.sum() > 0 else ref
-        back_project(np.zeros((1, 1, 3), np.uint8), self.reference)  # validates the reference (InputError)
+        ref = check_reference(reference_histogram, self.config.shoes.bins)  # InputError for a bad one
+        self.reference = ref / ref.sum()
         #: The last image's shoe detection (None when nothing was found), for inspection and plots.
         self.last: ShoeDetection | None = None
         #: The walking direction from this front end's own Z_C (shoe_yaw_from "walking_direction").

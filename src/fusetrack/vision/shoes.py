@@ -248,7 +248,7 @@ def _find(
     import cv2
 
     frame = colour_frame(image, cfg.bins)
-    reference = check_reference(reference)
+    reference = check_reference(reference, cfg.bins)
     value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
     table, level, confidence = likelihood_table(frame, reference, cfg)
     local = (force_local or confidence < cfg.min_confidence) and cfg.local_max_share < 1.0
