@@ -232,12 +232,16 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
 
 def speed(tmp: Path, duration_s: float) -> dict:
     from fusetrack.experiments.fused_tracking import shoe_reference
+    from fusetrack.experiments.paper import paper_sim_config
     from fusetrack.sim.reader import SimulationReader
     from fusetrack.sim.run import simulate
 
-    simulate("two-rooms", 1, duration_s, tmp / "sim")
+    # the plain camera look (the paper's, as the demo's run): the given model below is a patch of the target's shoe
+    # colour, which is the plain look's shoe; under the simulator's realistic default it would match no shoe
+    config = paper_sim_config()
+    simulate("two-rooms", 1, duration_s, tmp / "sim", config=config)
     bag = tmp / "sim" / "bag"
-    reader = SimulationReader("two-rooms", 1, duration_s)
+    reader = SimulationReader("two-rooms", 1, duration_s, config)
     reference = shoe_reference(reader.run.scenario.target.shoe_color, reader.config)
     _fused(bag, "given", reference)  # warm-up: numba kernels
     out = {mode: _fused(bag, mode, reference) for mode in ("laser", "auto", "given")}
