@@ -54,6 +54,14 @@ __all__ = ["CONFIRMED", "LOST", "TENTATIVE", "Detection", "Track", "Tracker", "T
 _NS = 1e-9  # [s per ns]
 
 
+def _positions(dets: list[Detection], idx: list[int], pose: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The tracking-frame positions (len(idx), 2) [m] of the detections ``dets[i]``, i in ``idx``, seen from the laser
+    pose (3,) (x [m], y [m], θ [rad])."""
+    from fusetrack.filters.models import range_bearing_to_position
+
+    return np.array([range_bearing_to_position(dets[i].measurement.z, np.eye(2), pose)[0] for i in idx])
+
+
 class TrackerWarning(UserWarning):
     """A detection the tracker skipped or repaired (see :meth:`Tracker.step`)."""
 
@@ -367,9 +375,7 @@ class Tracker:
         laser_colour: dict[int, float] = {}
         relative = False  # laser_colour relative to the target's predicted place (laser_colour_age_s)
         if colour is not None and laser_idx:
-            from fusetrack.filters.models import range_bearing_to_position
-
-            xy = np.array([range_bearing_to_position(dets[i].measurement.z, np.eye(2), pose_arr)[0] for i in laser_idx])
+            xy = _positions(dets, laser_idx, pose_arr)
             laser_colour = dict(zip(laser_idx, np.asarray(colour(xy), dtype=np.float64).tolist(), strict=True))
         elif colour is None and laser_idx and self._last_colour is not None and cfg.laser_colour_age_s is not None \
                 and (stamp_ns - self._last_colour[0]) * _NS <= cfg.laser_colour_age_s:
@@ -486,12 +492,10 @@ class Tracker:
         with D_t the evidence at the target's predicted position, so that ``associate``'s colour cost
         (·/σ_B)² is the Eq. 17 log likelihood ratio of the detection's place against the prediction's; {} when
         no active track is the target."""
-        from fusetrack.filters.models import range_bearing_to_position
-
         target = next((t for t in active if t.id == self.target_id), None)
         if target is None:
             return {}
-        xy = np.array([range_bearing_to_position(dets[i].measurement.z, np.eye(2), pose)[0] for i in laser_idx])
+        xy = _positions(dets, laser_idx, pose)
         d = np.asarray(evidence(np.vstack([self._estimate(target).mean[None, :2], xy])), dtype=np.float64)
         if not np.all(np.isfinite(d)):
             return {}
