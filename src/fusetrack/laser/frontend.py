@@ -69,6 +69,8 @@ from fusetrack.types import Detection
 #: A scan waits at most this long (log time) for an odometry message at or after its stamp before it is
 #: localised with the last odometry held [ns]: 0.5 s, five 10 Hz scans; odometry runs at 10-100 Hz.
 _ODOM_WAIT_NS = 500_000_000
+#: At most this many scans wait for odometry, whatever the log's record times say (memory stays bounded) [-].
+_PENDING_SCANS = 32
 #: The laser mount is read from the transforms of this much log time after the first scan [ns].
 _MOUNT_HORIZON_NS = 1_000_000_000
 #: The seen-through test looks this far back [s] (a walker has moved 0.5-1.5 m), with this margin [m] inside
@@ -77,6 +79,13 @@ SEEN_THROUGH_LOOKBACK_S = (0.5, 1.0, 1.5)
 SEEN_THROUGH_MARGIN_M = 0.1
 #: Odometry kept for interpolation [messages]: 2 s at 100 Hz.
 _ODOM_HISTORY = 200
+#: The scans' and the odometry's header clocks are taken to differ when their offsets from the log's record time
+#: differ by more than this [ns]. Transport delays differ by tens of milliseconds (leg_tracker's benchmark bags: scans
+#: recorded 62-71 ms after their stamp, odometry 0-28 ms); a scanner on another machine's clock by seconds to minutes
+#: (130 s in one of Leigh et al.'s following logs, ``../shared/data/README.md``).
+_CLOCK_MISMATCH_NS = 1_000_000_000
+#: The offset of a topic's header clock from record time is the median over its first this many messages [-].
+_CLOCK_SAMPLES = 50
 
 
 def _near_any_nb(pts, centres, limit2, out):  # noqa: ANN001, ANN202 - numba kernel
@@ -377,6 +386,21 @@ class LaserFrontEnd:
 
 
 @dataclass
+class _ClockOffset:
+    """A topic's header clock against the log's record time: the median of ``header − record`` [ns] over its
+    first :data:`_CLOCK_SAMPLES` messages (then fixed: a clock offset is a constant, the transport's jitter is
+    not)."""
+
+    samples: list[int] = field(default_factory=list)
+    median_ns: int | None = None
+
+    def add(self, header_ns: int, record_ns: int) -> None:
+        if len(self.samples) < _CLOCK_SAMPLES:
+            self.samples.append(int(header_ns) - int(record_ns))
+            self.median_ns = int(np.median(self.samples))
+
+
+@dataclass
 class _OdomBuffer:
     """Odometry poses (base_link in odom) by header stamp, interpolated or held to a scan's stamp."""
 
@@ -521,32 +545,58 @@ class FrontEndRun:
         self.edges = edges
         topics = [scan_topic] + ([odom_topic] if odom_topic else [])
         odom = _OdomBuffer()
-        pending: deque[LaserScan] = deque()
+        # scans waiting for the odometry at their stamp, with their record time [ns]: the wait is in log time
+        pending: deque[tuple[int, LaserScan]] = deque()
+        scan_clock, odom_clock = _ClockOffset(), _ClockOffset()
+        warned_clock = False
+
+        def in_odom_clock(stamp_ns: int) -> int:
+            """A scan's header stamp on the odometry's header clock: the same stamp unless the two clocks differ
+            (their offsets from record time more than ``_CLOCK_MISMATCH_NS`` apart), then moved by the difference."""
+            nonlocal warned_clock
+            if scan_clock.median_ns is None or odom_clock.median_ns is None:
+                return stamp_ns
+            shift = odom_clock.median_ns - scan_clock.median_ns
+            if abs(shift) <= _CLOCK_MISMATCH_NS:
+                return stamp_ns
+            if not warned_clock:
+                warned_clock = True
+                warnings.warn(
+                    f"{getattr(self.reader, 'source', 'reader')}: the header stamps of {scan_topic} run "
+                    f"{-shift * 1e-9:+.1f} s from those of {odom_topic} against the log's record time (clocks of "
+                    "two machines): the odometry is matched to each scan across that offset",
+                    FrontEndWarning,
+                    stacklevel=3,
+                )
+            return stamp_ns + shift
 
         def process(scan: LaserScan) -> FrontEndStep | None:
             if self.front_end is None:
                 base = odom_frames[1] if odom_frames else "base_link"
                 self.front_end = self._make_front_end(scan, edges, base)
-            return self.front_end.push(scan, odom.at(scan.stamp_ns) if odom_topic else None)
+            return self.front_end.push(scan, odom.at(in_odom_clock(scan.stamp_ns)) if odom_topic else None)
 
         for msg in self.reader.messages(topics):
             if msg.topic == scan_topic:
-                pending.append(msg.data)
+                pending.append((int(msg.stamp_ns), msg.data))
+                scan_clock.add(msg.data.stamp_ns, msg.stamp_ns)
             elif msg.topic == odom_topic:
                 data = msg.data
                 odom.add(int(data.stamp_ns), data.pose)
+                odom_clock.add(data.stamp_ns, msg.stamp_ns)
                 if odom_frames is None and hasattr(data, "child_frame_id"):
                     odom_frames = (data.frame_id, data.child_frame_id)
             while pending and (
                 odom_topic is None
-                or odom.covers(pending[0].stamp_ns)
-                or msg.stamp_ns - pending[0].stamp_ns > _ODOM_WAIT_NS
+                or odom.covers(in_odom_clock(pending[0][1].stamp_ns))
+                or msg.stamp_ns - pending[0][0] > _ODOM_WAIT_NS
+                or len(pending) > _PENDING_SCANS
             ):
-                step = process(pending.popleft())
+                step = process(pending.popleft()[1])
                 if step is not None:
                     yield step
         while pending:
-            step = process(pending.popleft())
+            step = process(pending.popleft()[1])
             if step is not None:
                 yield step
 
@@ -580,7 +630,10 @@ def run_laser_frontend(
     ``odom_topic``: base_link's odometry (``Odometry``, or any payload with a ``pose`` and ``stamp_ns``: a
     CARMEN ``/carmen/robot_pose``); absent from the reader, or None: no odometry (constant-velocity guesses).
     Each scan waits for the first odometry at or after its header stamp and is localised with the pose
-    interpolated to its stamp; if none comes within 0.5 s of log time (or the log ends) the last one is held.
+    interpolated to its stamp; if none comes within 0.5 s of log time (record time, or the log ends) the last one
+    is held. When the scans' header clock and the odometry's differ (their offsets from the log's record time,
+    each the median of its first 50 messages, more than 1 s apart: a scanner stamped by another machine), the
+    scan's stamp is moved by that difference onto the odometry's clock, with one :class:`FrontEndWarning`.
     ``laser_in_base``: the mount; None reads base_link (the odometry's child frame) → the scan's frame from
     ``/tf_static`` / ``/tf`` (edges not from ``odom`` or ``map``) at the first scan, the identity when it is not
     there (with a :class:`FrontEndWarning` if odometry is used). ``front_end``: an existing one to feed.
