@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -117,3 +118,25 @@ def test_eth_ucy_real_tracks(shared_data: Path) -> None:
     p = truth.people[truth.target_id]
     walked = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum()
     assert walked > 2.0
+
+
+def test_eth_original_obsmat_gives_the_tracks_of_its_text(shared_data: Path) -> None:
+    """The original ETH ``obsmat.txt`` (frame, ped_id, pos_x, pos_z, pos_y, v_x, v_z, v_y): read here as text, and
+    against the 4-column version of the same sequence shipped by Trajectron++ (``biwi_hotel.txt``), which numbers
+    the frames from 0 instead of 1 and whose positions differ from the original's by 5 cm at the median."""
+    path = shared_data / "eth_ucy" / "original_hotel" / "obsmat.txt"
+    tracks = load_eth_ucy(path)
+    rows = [[float(v) for v in line.split()] for line in path.read_text().splitlines() if line.strip()]
+    by_ped: dict[int, list[list[float]]] = {}
+    for r in rows:
+        by_ped.setdefault(int(r[1]), []).append([r[0] * 0.04, r[2], r[4]])
+    assert sorted(tracks) == sorted(by_ped)
+    for pid, pts in by_ped.items():
+        np.testing.assert_array_equal(tracks[pid], np.array(sorted(pts)))
+    other = load_eth_ucy(shared_data / "eth_ucy" / "biwi_hotel.txt")
+    gaps = []
+    for pid, tr in other.items():
+        mine = {round(t / 0.04) - 1: xy for t, *xy in tracks[pid].tolist()}
+        gaps += [math.dist(mine[round(t / 0.04)], xy) for t, *xy in tr.tolist()]
+    assert len(gaps) == 6543  # every row of the shorter file has its original
+    assert 0.03 < float(np.median(gaps)) < 0.07 and max(gaps) < 0.11

@@ -282,7 +282,12 @@ ETH_FRAME_PERIOD = 0.04  # one frame number step [s]: 10 frames = 0.4 s
 
 
 def load_eth_ucy(path: str | FsPath) -> dict[int, NDArray[np.float64]]:
-    """Tracks of an ETH/UCY ``frame ped_id x y`` file: ped id → (K, 3) ``[t, x, y]`` [s, m, m], time-sorted.
+    """Tracks of an ETH/UCY file: ped id → (K, 3) ``[t, x, y]`` [s, m, m], time-sorted.
+
+    Two layouts, told apart by their column count: the 4-column ``frame ped_id x y`` of the preprocessed sets
+    (Trajectron++, Social-GAN), and the original ETH ``obsmat.txt``'s 8 columns ``frame ped_id pos_x pos_z pos_y
+    v_x v_z v_y`` (the ground plane is x-y; z is 0). Frame numbers are video frames at 25 fps in both
+    (:data:`ETH_FRAME_PERIOD`; annotated every 10th).
 
     Raises :class:`fusetrack.errors.InputError` naming the file when it is missing or malformed.
     """
@@ -293,8 +298,12 @@ def load_eth_ucy(path: str | FsPath) -> dict[int, NDArray[np.float64]]:
         data = np.loadtxt(p, dtype=np.float64, ndmin=2)
     except (ValueError, OSError) as exc:
         raise input_error(p, f"malformed track file ({str(exc).splitlines()[0]})") from None
+    if data.shape[1] == 8:  # obsmat: frame ped_id pos_x pos_z pos_y v_x v_z v_y
+        data = data[:, [0, 1, 2, 4]]
     if data.shape[1] != 4 or len(data) == 0:
-        raise input_error(p, f"expected 4 tab-separated columns 'frame ped_id x y', got {data.shape[1]}")
+        raise input_error(
+            p, f"expected 4 columns 'frame ped_id x y' (or obsmat's 8), got {data.shape[1]}"
+        )
     if not np.all(np.isfinite(data)):
         raise input_error(p, "non-finite values")
     tracks: dict[int, NDArray[np.float64]] = {}
