@@ -324,3 +324,42 @@ def test_every_camera_frame_of_the_bag_is_counted_and_none_waits_for_its_info(si
     accounted = ("used_frames", "skipped_frames", "dropped_frames", "frames_before_shoe_model",
                  "frames_after_last_scan")
     assert sum(camera.get(key, 0) for key in accounted) == camera["frames"], camera
+
+
+def _shift_header_stamps(src: Path, dst: Path, topics: set[str], shift_ns: int) -> None:
+    """Copy the ROS 2 bag ``src`` to ``dst`` with the header stamps of ``topics`` moved by ``shift_ns``, every
+    record time and every other message as they were (rosbags alone, not fusetrack's reader and writer)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from fusetrack.io.writer import PERSON_TRUTH_MSG, PERSON_TRUTH_TYPE  # the simulator's one custom type
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    store.register(get_types_from_msg(PERSON_TRUTH_MSG, PERSON_TRUTH_TYPE))
+    with Reader(src) as bag, Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as out:
+        conns = {c.id: out.add_connection(c.topic, c.msgtype, typestore=store) for c in bag.connections}
+        for c, t, raw in bag.messages():
+            if c.topic in topics:
+                msg = store.deserialize_cdr(raw, c.msgtype)
+                ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + shift_ns
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+                raw = store.serialize_cdr(msg, c.msgtype)
+            out.write(conns[c.id], t, raw)
+
+
+def test_a_camera_on_another_clock_gives_the_same_run(sim_bag: Path, fused: Path, tmp_path: Path) -> None:
+    """The images and their CameraInfo stamped 130 s late (a camera on an unsynchronised machine): the frames are
+    put back on the scans' clock by the offsets from record time (io.clocks), so the run is the original's."""
+    from fusetrack.sim.reader import CAMERA_INFO, IMAGE
+
+    shifted = tmp_path / "camera_clock_bag"
+    _shift_header_stamps(sim_bag, shifted, {IMAGE, CAMERA_INFO}, 130 * 1_000_000_000)
+    from fusetrack.pipeline import PipelineWarning
+
+    with pytest.warns(PipelineWarning, match=r"compressed run \+130\.0 s from those of /scan .*clocks of two machines"):
+        assert main(["track", str(shifted), "--out", str(tmp_path / "track"), "--detector", "paper"]) == 0
+    summary = json.loads((tmp_path / "track" / "summary.json").read_text())
+    original = json.loads((fused / "summary.json").read_text())
+    assert summary["camera"]["clock_shift_s"] == -130.0
+    assert summary["camera"]["used_frames"] == original["camera"]["used_frames"] > 0
+    assert (tmp_path / "track" / "tracks.csv").read_bytes() == (fused / "tracks.csv").read_bytes()

@@ -46,6 +46,7 @@ from fusetrack.filters.base import CAMERA, LASER, FilterWarning
 from fusetrack.geometry.se2 import Pose2D, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.io.base import Reader
+from fusetrack.io.clocks import ClockOffset
 from fusetrack.laser.config import MapConfig
 from fusetrack.laser.frontend import FrontEndStep, lookup_edges
 from fusetrack.messages import CameraInfo, CompressedImage, Image, LaserScan, Message
@@ -312,6 +313,9 @@ class _CameraTee(Reader):
         self._scan_topic = scan_topic
         self._camera = camera
         self.source = getattr(inner, "source", "reader")
+        # the scans' and the images' header clocks against record time: a camera on another machine's clock has
+        # its frames moved onto the scans' (io.clocks), else no frame would ever fall between two scans
+        self._scan_clock, self._image_clock = ClockOffset(), ClockOffset()
 
     def topics(self) -> dict:
         return self._inner.topics()
@@ -337,6 +341,8 @@ class _CameraTee(Reader):
             if msg.topic == cam.setup.image_topic and msg.topic not in own:
                 self._set_aside(msg, info)
                 continue
+            if msg.topic == self._scan_topic:
+                self._scan_clock.add(msg.data.stamp_ns, msg.stamp_ns)
             yield msg
 
     def _set_aside(self, msg: Message, info: CameraInfo | None) -> None:
@@ -344,7 +350,18 @@ class _CameraTee(Reader):
         if cam.disabled:
             return
         cam.stats["frames"] += 1
-        cam.pending.append(_Frame(int(msg.data.stamp_ns), msg.data, info))
+        self._image_clock.add(msg.data.stamp_ns, msg.stamp_ns)
+        shift = self._image_clock.shift_to(self._scan_clock)
+        if shift and "clock_shift_s" not in cam.stats:
+            cam.stats["clock_shift_s"] = round(shift * 1e-9, 3)
+            warnings.warn(
+                f"{self.source}: the header stamps of {cam.setup.image_topic} run {-shift * 1e-9:+.1f} s from those "
+                f"of {self._scan_topic} against the log's record time (clocks of two machines): the frames are "
+                "put on the scans' clock across that offset",
+                PipelineWarning,
+                stacklevel=2,
+            )
+        cam.pending.append(_Frame(int(msg.data.stamp_ns) + shift, msg.data, info))
         if len(cam.pending) > MAX_PENDING_FRAMES:
             cam.pending.popleft()
             cam.stats["dropped_frames"] += 1
@@ -396,7 +413,8 @@ def run_pipeline(
     ``skipped_frames`` (corrupt, wrong size, or before the last step) with ``skip_reason``, ``dropped_frames``,
     and when they occur ``frames_before_camera_info``, ``frames_before_shoe_model`` (``--target-shoes auto``
     before the target's shoes are learned; frames before the laser has a confirmed target are not decoded, so
-    a corrupt one among them is counted here) and ``frames_after_last_scan``,
+    a corrupt one among them is counted here), ``frames_after_last_scan`` and ``clock_shift_s`` (the images'
+    header clock moved onto the scans' by that much: ``io.clocks``),
     ``reference`` and ``status``, and ``seconds``: ``{"vision": s}``, the time [s] of the camera frames given
     to the tracker from their decoding to their colour evidence (for a consumer's timing). ``stages``: a
     :class:`fusetrack.config.FusetrackConfig` whose scan-matching, motion and leg sections the laser front end

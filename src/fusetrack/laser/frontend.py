@@ -59,6 +59,7 @@ from fusetrack.geometry.frames import FrameTree
 from fusetrack.geometry.se2 import Pose2D, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.io.base import Reader
+from fusetrack.io.clocks import ClockOffset
 from fusetrack.laser.config import MapConfig, ScanMatchConfig
 from fusetrack.laser.legs import LegConfig, LegDetection, extract_legs
 from fusetrack.laser.mapping import DeferredMapLocaliser, LocalisationStep
@@ -79,13 +80,6 @@ SEEN_THROUGH_LOOKBACK_S = (0.5, 1.0, 1.5)
 SEEN_THROUGH_MARGIN_M = 0.1
 #: Odometry kept for interpolation [messages]: 2 s at 100 Hz.
 _ODOM_HISTORY = 200
-#: The scans' and the odometry's header clocks are taken to differ when their offsets from the log's record time
-#: differ by more than this [ns]. Transport delays differ by tens of milliseconds (leg_tracker's benchmark bags: scans
-#: recorded 62-71 ms after their stamp, odometry 0-28 ms); a scanner on another machine's clock by seconds to minutes
-#: (130 s in one of Leigh et al.'s following logs, ``../shared/data/README.md``).
-_CLOCK_MISMATCH_NS = 1_000_000_000
-#: The offset of a topic's header clock from record time is the median over its first this many messages [-].
-_CLOCK_SAMPLES = 50
 
 
 def _near_any_nb(pts, centres, limit2, out):  # noqa: ANN001, ANN202 - numba kernel
@@ -386,21 +380,6 @@ class LaserFrontEnd:
 
 
 @dataclass
-class _ClockOffset:
-    """A topic's header clock against the log's record time: the median of ``header − record`` [ns] over its
-    first :data:`_CLOCK_SAMPLES` messages (then fixed: a clock offset is a constant, the transport's jitter is
-    not)."""
-
-    samples: list[int] = field(default_factory=list)
-    median_ns: int | None = None
-
-    def add(self, header_ns: int, record_ns: int) -> None:
-        if len(self.samples) < _CLOCK_SAMPLES:
-            self.samples.append(int(header_ns) - int(record_ns))
-            self.median_ns = int(np.median(self.samples))
-
-
-@dataclass
 class _OdomBuffer:
     """Odometry poses (base_link in odom) by header stamp, interpolated or held to a scan's stamp."""
 
@@ -547,17 +526,15 @@ class FrontEndRun:
         odom = _OdomBuffer()
         # scans waiting for the odometry at their stamp, with their record time [ns]: the wait is in log time
         pending: deque[tuple[int, LaserScan]] = deque()
-        scan_clock, odom_clock = _ClockOffset(), _ClockOffset()
+        scan_clock, odom_clock = ClockOffset(), ClockOffset()
         warned_clock = False
 
         def in_odom_clock(stamp_ns: int) -> int:
             """A scan's header stamp on the odometry's header clock: the same stamp unless the two clocks differ
-            (their offsets from record time more than ``_CLOCK_MISMATCH_NS`` apart), then moved by the difference."""
+            (``io.clocks``), then moved by the difference."""
             nonlocal warned_clock
-            if scan_clock.median_ns is None or odom_clock.median_ns is None:
-                return stamp_ns
-            shift = odom_clock.median_ns - scan_clock.median_ns
-            if abs(shift) <= _CLOCK_MISMATCH_NS:
+            shift = scan_clock.shift_to(odom_clock)
+            if not shift:
                 return stamp_ns
             if not warned_clock:
                 warned_clock = True
