@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -229,6 +230,42 @@ def test_bad_detections_are_skipped_or_repaired_and_the_track_goes_on():
     assert np.all(np.isfinite(track.estimate.mean)) and np.linalg.norm(track.position - [2.25, 0.0]) < 0.05
     with pytest.raises(InputError, match="unknown sensor 'sonar'"):
         tracker.step(11 * 100_000_000, pose, [Detection("sonar", RangeBearing("sonar", np.array([2.0, 0.0]), r_cov))])
+
+
+def test_the_covariance_check_is_the_sign_of_the_smaller_eigenvalue_even_where_the_determinant_cancels():
+    """A symmetric 2 × 2 covariance R diag(λ₁, λ₂) Rᵀ is positive definite iff λ₂ > 0: checked at λ₂/λ₁ from 1 down
+    to 1e-13, either sign (below ~1e-12 the determinant's two products cancel and the tracker asks LAPACK), and
+    against LAPACK's determinant sign, the check's own definition, on the same matrices."""
+    from fusetrack.tracking.tracker import _positive_definite
+
+    rng = np.random.default_rng(5)
+    for ratio in (1.0, 1e-3, 1e-9, 1e-11, 1e-13):
+        for sign in (1.0, -1.0):
+            for _ in range(20):
+                a = rng.uniform(0, math.pi)
+                rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+                big = rng.uniform(0.01, 10.0)  # [m²]
+                c = rot @ np.diag([big, sign * ratio * big]) @ rot.T
+                c = 0.5 * (c + c.T)
+                assert _positive_definite(c) is (sign > 0)
+                assert _positive_definite(c) is bool(np.linalg.det(c) > 0)
+    assert not _positive_definite(np.array([[0.0, 0.0], [0.0, 1.0]]))  # singular
+    assert not _positive_definite(np.array([[1.0, 0.5], [0.4, 1.0]]))  # not symmetric
+    assert not _positive_definite(np.array([[-1.0, 0.0], [0.0, -1.0]]))
+
+
+def test_the_detections_positions_are_the_measurement_models_inverse():
+    """The tracker's positions of laser detections are ``range_bearing_to_position``'s, to the last bit."""
+    from fusetrack.filters.models import range_bearing_to_position
+    from fusetrack.tracking.tracker import _positions
+
+    rng = np.random.default_rng(6)
+    pose = np.array([1.3, -0.7, 2.9])
+    dets = [Detection(LASER, RangeBearing(LASER, np.array([rng.uniform(0.1, 8.0), rng.uniform(-np.pi, np.pi)]),
+                                          np.eye(2) * 1e-3)) for _ in range(12)]
+    idx = [0, 3, 4, 11]
+    want = np.array([range_bearing_to_position(dets[i].measurement.z, np.eye(2), pose)[0] for i in idx])
+    assert _positions(dets, idx, pose).tobytes() == want.tobytes()
 
 
 def test_a_laser_only_track_does_not_count_camera_frames_as_misses():

@@ -193,11 +193,10 @@ def _associate_small(
 ) -> Association:
     """:func:`associate` for a few pairs, on Python floats (see ``_SMALL``)."""
     n_t, n_d = len(zp), len(zd)
-    zpl, zdl, sl = zp.tolist(), zd.tolist(), s.tolist()
-    if not all(math.isfinite(v) for row in zpl + zdl for v in row) or not all(
-        math.isfinite(v) for per_t in sl for per_d in per_t for row in per_d for v in row
-    ):
+    # one isfinite per array (the nested generators over the floats cost more at a step's few pairs)
+    if not (np.isfinite(zp).all() and np.isfinite(zd).all() and np.isfinite(s).all()):
         raise input_error("associate", "non-finite predicted measurement, detection or covariance")
+    zpl, zdl, sl = zp.tolist(), zd.tolist(), s.tolist()
     cd = None
     if colour_distance is not None:
         cda = np.asarray(colour_distance, dtype=np.float64)

@@ -43,6 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from fusetrack.errors import input_error
 from fusetrack.filters.base import CAMERA, LASER, ColourEvidence, Estimate, PersonFilter, RangeBearing
+from fusetrack.filters.models import MIN_RANGE
 from fusetrack.geometry.se2 import Pose2D
 from fusetrack.tracking.association import CHI2_GATE_99_2DOF, associate, bhattacharyya_distance
 from fusetrack.tracking.colour import make_colour_evidence
@@ -52,14 +53,20 @@ __all__ = ["CONFIRMED", "LOST", "TENTATIVE", "Detection", "Track", "Tracker", "T
            "TrackerWarning"]
 
 _NS = 1e-9  # [s per ns]
+_MIN_RANGE2 = MIN_RANGE**2  # [m²]
 
 
 def _positions(dets: list[Detection], idx: list[int], pose: NDArray[np.float64]) -> NDArray[np.float64]:
     """The tracking-frame positions (len(idx), 2) [m] of the detections ``dets[i]``, i in ``idx``, seen from the laser
-    pose (3,) (x [m], y [m], θ [rad])."""
-    from fusetrack.filters.models import range_bearing_to_position
-
-    return np.array([range_bearing_to_position(dets[i].measurement.z, np.eye(2), pose)[0] for i in idx])
+    pose (3,) (x [m], y [m], θ [rad]): ``filters.models.range_bearing_to_position``'s position, written out on floats
+    (the same operations; without its covariance, which a position does not need)."""
+    xl, yl, tl = pose.tolist()
+    out = []
+    for i in idx:
+        r, b = np.asarray(dets[i].measurement.z, dtype=np.float64).reshape(2).tolist()
+        a = tl + b
+        out.append((xl + r * math.cos(a), yl + r * math.sin(a)))
+    return np.array(out, dtype=np.float64).reshape(-1, 2)
 
 
 class TrackerWarning(UserWarning):
@@ -83,9 +90,16 @@ def _positive_definite(c: NDArray[np.float64]) -> bool:
     """Whether a finite (2, 2) ``c`` is symmetric (as ``np.allclose(c, c.T)``: |x − y| ≤ 1e-8 + 1e-5 |y| both ways,
     written out on the two off-diagonal floats: allclose costs more than the rest of a detection's check) and
     positive definite."""
-    c00, b, c10, _ = c.ravel().tolist()
+    c00, b, c10, c11 = c.ravel().tolist()
     symmetric = abs(b - c10) <= 1e-8 + 1e-5 * abs(c10) and abs(c10 - b) <= 1e-8 + 1e-5 * abs(b)
-    return bool(symmetric and c00 > 0.0 and _det(c) > 0.0)
+    if not (symmetric and c00 > 0.0):
+        return False
+    # The sign of c00 c11 − b c10 on floats is LAPACK's (its LU's rounding is a few ε of |c00 c11| + |b c10|) unless
+    # the two products nearly cancel: only then ask LAPACK, so the answer is always its own, without its call.
+    ad, bc = c00 * c11, b * c10
+    if math.isfinite(ad) and math.isfinite(bc) and abs(ad - bc) > 1e-12 * (abs(ad) + abs(bc)):
+        return ad - bc > 0.0
+    return _det(c) > 0.0
 
 
 def _wrap(a: float) -> float:
@@ -463,17 +477,16 @@ class Tracker:
         used = getattr(t.filter, "sensors", None)  # None: the filter uses every sensor
         return any(used is None or sensor in used for sensor in reporting)
 
-    def _predicted(self, t: _Managed, pose: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The track's predicted measurement [r, φ] and J P Jᵀ: ``filters.models.range_bearing`` and its Jacobian
-        for one state, written out on floats (the same operations: libm's hypot through numpy, atan2, the wrap)."""
-        from fusetrack.filters.models import MIN_RANGE
-
+    def _predicted(self, t: _Managed, pose: NDArray[np.float64]) -> tuple[tuple[float, float], NDArray[np.float64]]:
+        """The track's predicted measurement (r [m], φ [rad]) and J P Jᵀ (2, 2): ``filters.models.range_bearing`` and
+        its Jacobian for one state, written out on floats (the same operations: libm's hypot through numpy, atan2,
+        the wrap)."""
         est = self._estimate(t)
         mx, my = np.asarray(est.mean, dtype=np.float64)[:2].tolist()
         xl, yl, tl = pose.tolist()
         dx, dy = mx - xl, my - yl
-        zp = np.array([float(np.hypot(dx, dy)), _wrap(math.atan2(dy, dx) - tl)])
-        r2 = max(dx * dx + dy * dy, MIN_RANGE**2)
+        zp = (float(np.hypot(dx, dy)), _wrap(math.atan2(dy, dx) - tl))
+        r2 = max(dx * dx + dy * dy, _MIN_RANGE2)
         r = math.sqrt(r2)
         J = np.array([[dx / r, dy / r], [-dy / r2, dx / r2]])
         P = np.asarray(est.covariance, dtype=np.float64)[:2, :2]
@@ -582,18 +595,23 @@ class Tracker:
             return []
         if not tracks:
             return list(idx)
+        cfg = self.config
         pred = [self._predicted(t, pose) for t in tracks]
-        zp = np.array([p[0] for p in pred])
-        s = np.array([[p[1] + np.asarray(dets[j].measurement.covariance) for j in idx] for p in pred])
+        zp = np.array([p[0] for p in pred], dtype=np.float64)
+        # S (T, D, 2, 2) = each track's J P Jᵀ + each detection's R, by broadcasting (the same sums)
+        covs = np.array([np.asarray(dets[j].measurement.covariance, dtype=np.float64) for j in idx])
+        s = np.array([p[1] for p in pred])[:, None] + covs[None]
         zd = np.array([dets[j].measurement.z for j in idx])
-        cd = np.array([[self._colour_cost(t, dets[j], at_detection.get(j)) for j in idx] for t in tracks])
+        # on Python floats (a step has a few tracks and detections): np.where(np.isnan(cd) & judged, fill, cd)
+        cd = [[self._colour_cost(t, dets[j], at_detection.get(j)) for j in idx] for t in tracks]
         # a track without a colour model for a detection that others can judge by colour pays a neutral
         # cost (as if its D_B were target_match): no colour must not beat a good colour
-        judged = np.any(np.isfinite(cd), axis=0, keepdims=True)
-        cd = np.where(np.isnan(cd) & judged, 0.0 if relative else self.config.target_match, cd)
+        judged = [any(math.isfinite(row[k]) for row in cd) for k in range(len(idx))]
+        fill = 0.0 if relative else cfg.target_match
+        cd = [[fill if judged[k] and math.isnan(v) else v for k, v in enumerate(row)] for row in cd]
         res = associate(
-            zp, s, zd, cd if np.any(np.isfinite(cd)) else None,
-            gate=self.config.gate_chi2, colour_sigma=self.config.colour_sigma, colour_gate=self.config.colour_gate,
+            zp, s, zd, np.array(cd, dtype=np.float64) if any(judged) else None,
+            gate=cfg.gate_chi2, colour_sigma=cfg.colour_sigma, colour_gate=cfg.colour_gate,
         )
         for ti, dj in res.pairs:
             assigned[id(tracks[ti])].append(idx[dj])
@@ -674,7 +692,7 @@ class Tracker:
         a = self.config.colour_memory
         dist = self._target_distance(d)  # the front end's D_B to the shown part of the shoes (its doc says why)
         if dist is not None:
-            t.target_d = dist if np.isnan(t.target_d) else a * t.target_d + (1 - a) * dist
+            t.target_d = dist if math.isnan(t.target_d) else a * t.target_d + (1 - a) * dist
         if d.histogram is not None:
             h = np.asarray(d.histogram, dtype=np.float64)
             h = h / max(h.sum(), 1e-12)
@@ -686,13 +704,18 @@ class Tracker:
         active = [t for t in self._tracks if t.state != LOST]
         if len(active) < 2:
             return
-        xy = np.array([self._estimate(t).mean[:2] for t in active])
-        # every pair's distance at once (the pairs within merge_distance_m are few; a norm per pair costs more)
-        diff = xy[:, None, :] - xy[None, :, :]
-        near = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2) < self.config.merge_distance_m
+        xy = [np.asarray(self._estimate(t).mean, dtype=np.float64)[:2].tolist() for t in active]
+        # every pair's distance on floats (numpy's per-call cost is most of the work at a few tracks): the array
+        # code's sqrt(dx² + dy²), its squares as products (numpy's ** 2 is x * x; Python's calls pow)
+        limit = self.config.merge_distance_m
+        near = []
+        for i, (xi, yi) in enumerate(xy):
+            for j in range(i + 1, len(xy)):
+                dx, dy = xi - xy[j][0], yi - xy[j][1]
+                if math.sqrt(dx * dx + dy * dy) < limit:
+                    near.append((i, j))
         drop: set[int] = set()
-        for i, j in zip(*np.nonzero(np.triu(near, 1)), strict=True):  # row by row, as a double loop over pairs
-            i, j = int(i), int(j)
+        for i, j in near:  # row by row, as a double loop over pairs
             if i in drop or j in drop:
                 continue
             a, b = active[i], active[j]
@@ -743,9 +766,9 @@ class Tracker:
             self._last_target_xy = self._estimate(current).mean[:2].copy()
             if use_ref:
                 # the id follows the colour: another confirmed track that matches clearly better takes it
-                best = min((t for t in confirmed if t is not current and not np.isnan(t.target_d)),
+                best = min((t for t in confirmed if t is not current and not math.isnan(t.target_d)),
                            key=lambda t: t.target_d, default=None)
-                cur_d = current.target_d if not np.isnan(current.target_d) else 1.0
+                cur_d = current.target_d if not math.isnan(current.target_d) else 1.0
                 if best is not None and best.target_d <= cfg.target_match and \
                         best.target_d + cfg.target_switch_margin < cur_d:
                     self._give_target_id(best)
@@ -753,7 +776,7 @@ class Tracker:
         if not confirmed:
             return
         if use_ref:
-            cands = [t for t in confirmed if not np.isnan(t.target_d) and t.target_d <= cfg.target_match]
+            cands = [t for t in confirmed if not math.isnan(t.target_d) and t.target_d <= cfg.target_match]
             if not cands:
                 return
             chosen = min(cands, key=lambda t: t.target_d)
