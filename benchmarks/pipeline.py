@@ -11,6 +11,12 @@ Run ``python benchmarks/pipeline.py`` (``--json`` for one JSON object, ``--quick
   one ``calcBackProject`` per frame, timed on the same frames; and where a second of log goes: the wall time
   per log second of the laser front end (``LaserFrontEnd.push``), the tracker's laser steps, the JPEG decode
   (``CompressedImage.decode``), the vision front end, the tracker's camera steps, and the rest (reading the log).
+* **tracker / filter** (issue 8: at most 3×): the median tracker step at a camera frame (given model) over one FPF
+  step at N = 100 (predict, update with a real frame's colour evidence, estimate) timed alone. A second, separate
+  given-model run also times the tracks' filters inside each tracker step (``predict``, ``update``, ``estimate``
+  of every track's filter): the step minus that is the tracker's own time. That line exists because the ratio
+  divides by one filter step, while a camera step must also estimate every active track before the update (the
+  association's predicted measurement) and predict and estimate the other tracks.
 * **memory**: peak RSS ≤ 500 MB on a one-hour simulated log. The simulator streams a laser-only two-rooms run
   (the simulator's own memory is in the figure too) through the pipeline with every streamed output written
   (``tracks.csv``, ``tracks.mcap``); the resident set is read from ``/proc/self/status`` every simulated
@@ -28,6 +34,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
@@ -57,18 +64,26 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _vision_timer() -> tuple[dict, object]:
+def _vision_timer(time_filters: bool = False) -> tuple[dict, object]:
     """Wrap VisionFrontEnd.frame, push and colour_evidence, Tracker.step, LaserFrontEnd.push and
     CompressedImage.decode, to add their wall time into the returned dict (the tracker's camera steps apart:
-    their count and each one's time; its laser steps summed)."""
+    their count and each one's time; its laser steps summed). With ``time_filters``, also the particle filters'
+    predict, update and estimate: their wall time and calls inside each camera step (``camera_steps_filters_s``,
+    ``camera_steps_filter_calls``) and inside the laser steps (``laser_steps_filters_s``, summed)."""
     from fusetrack.filters.base import CAMERA
+    from fusetrack.filters.particle import ParticleFilter
     from fusetrack.laser.frontend import LaserFrontEnd
     from fusetrack.messages import CompressedImage
     from fusetrack.tracking.tracker import Tracker
     from fusetrack.vision import frontend
 
     spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": [], "camera_steps_cpu_s": [],
-                   "laser_steps_s": 0.0, "laser_s": 0.0, "decode_s": 0.0}
+                   "laser_steps_s": 0.0, "laser_s": 0.0, "decode_s": 0.0, "camera_steps_filters_s": [],
+                   "camera_steps_filter_calls": [], "laser_steps_filters_s": 0.0,
+                   "camera_filter_calls_s": {}}
+    # the filters' time and calls in the tracker step under way, in all and each call's by method
+    in_step: dict = {"filters_s": 0.0, "calls": 0, "by_method": {}}
+    filter_methods = {name: getattr(ParticleFilter, name) for name in ("predict", "update", "estimate")}
     cls = frontend.VisionFrontEnd
     original = {name: getattr(cls, name) for name in ("frame", "push", "colour_evidence")}
     step, push, decode = Tracker.step, LaserFrontEnd.push, CompressedImage.decode
@@ -83,7 +98,22 @@ def _vision_timer() -> tuple[dict, object]:
                 spent["frames"] += name == "push"
         return wrapper
 
+    def timed_filter(name: str):  # noqa: ANN202
+        method = filter_methods[name]
+
+        def wrapper(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+            t = time.perf_counter()
+            try:
+                return method(self, *a, **k)
+            finally:
+                took = time.perf_counter() - t
+                in_step["filters_s"] += took
+                in_step["calls"] += 1
+                in_step["by_method"].setdefault(name, []).append(took)
+        return wrapper
+
     def tracker_step(self, stamp_ns, laser_pose, detections, colour=None, reporting=None):  # noqa: ANN001, ANN202
+        in_step["filters_s"], in_step["calls"], in_step["by_method"] = 0.0, 0, {}
         t, c = time.perf_counter(), time.process_time()
         try:
             return step(self, stamp_ns, laser_pose, detections, colour, reporting)
@@ -91,8 +121,13 @@ def _vision_timer() -> tuple[dict, object]:
             if reporting is not None and list(reporting) == [CAMERA]:
                 spent["camera_steps_s"].append(time.perf_counter() - t)
                 spent["camera_steps_cpu_s"].append(time.process_time() - c)
+                spent["camera_steps_filters_s"].append(in_step["filters_s"])
+                spent["camera_steps_filter_calls"].append(in_step["calls"])
+                for name, took in in_step["by_method"].items():
+                    spent["camera_filter_calls_s"].setdefault(name, []).extend(took)
             else:
                 spent["laser_steps_s"] += time.perf_counter() - t
+                spent["laser_steps_filters_s"] += in_step["filters_s"]
 
     def laser_push(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
         t = time.perf_counter()
@@ -111,11 +146,16 @@ def _vision_timer() -> tuple[dict, object]:
     for name in original:
         setattr(cls, name, timed(name))
     Tracker.step, LaserFrontEnd.push, CompressedImage.decode = tracker_step, laser_push, timed_decode
+    if time_filters:
+        for name in filter_methods:
+            setattr(ParticleFilter, name, timed_filter(name))
 
     def restore() -> None:
         for name, fn in original.items():
             setattr(cls, name, fn)
         Tracker.step, LaserFrontEnd.push, CompressedImage.decode = step, push, decode
+        for name, fn in filter_methods.items():
+            setattr(ParticleFilter, name, fn)
 
     return spent, restore
 
@@ -145,10 +185,12 @@ def _floor_ms(bag: Path, reference: np.ndarray, n: int = 60) -> tuple[float, flo
     return (time.perf_counter() - t) / len(frames) * 1e3, decode
 
 
-def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> tuple[float, float]:
+def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200, by_method: dict | None = None
+                    ) -> tuple[float, float]:
     """One FPF step at N = 100 [ms], wall and process CPU time (medians): predict 1/15 s, update with one camera
     measurement and the colour evidence of a real frame (the vision front end's, on the bag's first frame), and
-    its estimate, as a tracker's camera step asks of its target's filter."""
+    its estimate, as a tracker's camera step asks of its target's filter. With ``by_method`` (a dict), ``n`` more
+    steps follow with each call timed apart, and their medians [ms] go into it by method name."""
     from fusetrack.filters import make_filter
     from fusetrack.filters.base import CAMERA, RangeBearing
     from fusetrack.filters.config import FilterConfig
@@ -178,16 +220,30 @@ def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200) -> tuple[flo
         f.estimate()
         times.append(time.perf_counter() - t)
         cpu.append(time.process_time() - c)
+    parts: dict[str, list[float]] = {"predict": [], "update": [], "estimate": []}
+    if by_method is not None:  # again, each call timed apart (a second loop: the timers stay out of the one above)
+        for k in range(n + 1, 2 * n + 1):
+            t0 = time.perf_counter()
+            f.predict(k * dt)
+            t1 = time.perf_counter()
+            f.update([RangeBearing(CAMERA, np.array([2.0 + 0.5 * k / 15, 0.0]), cov, k * dt)], Pose2D(0, 0, 0),
+                     evidence)
+            t2 = time.perf_counter()
+            f.estimate()
+            t3 = time.perf_counter()
+            for name, took in (("predict", t1 - t0), ("update", t2 - t1), ("estimate", t3 - t2)):
+                parts[name].append(took)
+        by_method.update({name: round(float(np.median(v[n // 4 :])) * 1e3, 4) for name, v in parts.items()})
     return float(np.median(times[n // 4 :]) * 1e3), float(np.median(cpu[n // 4 :]) * 1e3)
 
 
-def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
+def _fused(bag: Path, mode: str, reference: np.ndarray, time_filters: bool = False) -> dict:
     from fusetrack.io import open_reader
     from fusetrack.pipeline import CameraSetup, run_pipeline
     from fusetrack.track_log import real_tracker_config
     from fusetrack.tracking.tracker import Tracker
 
-    spent, restore = _vision_timer()
+    spent, restore = _vision_timer(time_filters)
     config = real_tracker_config("learned")
     camera = None
     if mode != "laser":
@@ -218,6 +274,25 @@ def _fused(bag: Path, mode: str, reference: np.ndarray) -> dict:
     parts = {"laser_front_end": spent["laser_s"], "tracker_laser_steps": spent["laser_steps_s"],
              "jpeg_decode": spent["decode_s"], "vision": spent["vision_s"], "tracker_camera_steps": sum(steps)}
     parts["rest"] = wall - sum(parts.values())
+    if time_filters:
+        # the tracker's camera step apart into its filters' calls and the rest, the tracker's own work (medians
+        # over the camera steps); per log second, the laser steps' too
+        filters = np.array(spent["camera_steps_filters_s"])
+        return {"camera_step_ms": round(float(np.median(steps)) * 1e3, 3),
+                "filters_in_camera_step_ms": round(float(np.median(filters)) * 1e3, 3),
+                "own_in_camera_step_ms": round(float(np.median(np.array(steps) - filters)) * 1e3, 3),
+                "filter_calls_per_camera_step": round(float(np.mean(spent["camera_steps_filter_calls"])), 2),
+                # by method: calls per camera step and the median time of one call [ms]
+                "camera_step_filter_methods": {
+                    name: {"calls_per_step": round(len(took) / len(steps), 2),
+                           "ms_per_call": round(float(np.median(took)) * 1e3, 4)}
+                    for name, took in spent["camera_filter_calls_s"].items()},
+                "camera_steps_ms_per_log_s": round(sum(steps) * per_log_s, 1),
+                "camera_steps_own_ms_per_log_s": round((sum(steps) - float(filters.sum())) * per_log_s, 1),
+                "laser_steps_ms_per_log_s": round(spent["laser_steps_s"] * per_log_s, 1),
+                "laser_steps_own_ms_per_log_s": round((spent["laser_steps_s"] - spent["laser_steps_filters_s"])
+                                                      * per_log_s, 1),
+                "x_real_time": round(log_s / wall, 1)}
     return {"scans": n, "frames": spent["frames"], "log_s": round(log_s, 2), "wall_s": round(wall, 3),
             "x_real_time": round(log_s / wall, 1), "ms_per_scan": round(wall / max(n, 1) * 1e3, 2),
             # the process's CPU time: on a loaded machine the wall time also holds the waits for a core
@@ -249,11 +324,19 @@ def speed(tmp: Path, duration_s: float) -> dict:
     out["floor_ms_per_frame"] = round(floor, 3)
     out["decode_ms_per_frame"] = round(decode, 3)
     out["vision_over_floor"] = round(out["given"]["vision_ms_per_frame"] / floor, 2)
-    wall, cpu = _filter_step_ms(bag, reference)
+    filter_methods: dict = {}
+    wall, cpu = _filter_step_ms(bag, reference, by_method=filter_methods)
     out["filter_step_ms"], out["filter_step_cpu_ms"] = round(wall, 4), round(cpu, 4)
+    out["filter_step_methods_ms"] = filter_methods
     out["tracker_over_filter"] = round(out["given"]["camera_step_ms"] / out["filter_step_ms"], 2)
     # by CPU time too: on a loaded machine a longer step waits for the core more often than a short one
     out["tracker_over_filter_cpu"] = round(out["given"]["camera_step_cpu_ms"] / out["filter_step_cpu_ms"], 2)
+    # a separate given-model run with the filters' calls timed inside the tracker's steps (not in the line above:
+    # its timers add a few µs a step)
+    split = _fused(bag, "given", reference, time_filters=True)
+    split["own_over_filter"] = round(split["own_in_camera_step_ms"] / out["filter_step_ms"], 2)
+    split["filters_over_filter"] = round(split["filters_in_camera_step_ms"] / out["filter_step_ms"], 2)
+    out["given_split"] = split
     return out
 
 
@@ -332,6 +415,20 @@ def main(argv: list[str] | None = None) -> int:
           f"3x); camera steps {fused['given']['camera_steps_ms_per_log_s']:.0f} ms per second of log")
     print(f"  by process CPU time: tracker camera step {fused['given']['camera_step_cpu_ms']:.3f} ms, FPF step "
           f"{fused['filter_step_cpu_ms']:.3f} ms, tracker / filter {fused['tracker_over_filter_cpu']:.2f}x")
+    split = fused["given_split"]
+    print(f"  the camera step apart (a second given-model run, its filters' calls timed): step "
+          f"{split['camera_step_ms']:.3f} ms = its tracks' filters {split['filters_in_camera_step_ms']:.3f} ms "
+          f"({split['filter_calls_per_camera_step']:.1f} predict / update / estimate calls; "
+          f"{split['filters_over_filter']:.2f}x the FPF step) + the tracker's own "
+          f"{split['own_in_camera_step_ms']:.3f} ms (own / filter: {split['own_over_filter']:.2f}x); per log second: "
+          f"camera steps {split['camera_steps_ms_per_log_s']:.1f} ms "
+          f"(own {split['camera_steps_own_ms_per_log_s']:.1f}), "
+          f"laser steps {split['laser_steps_ms_per_log_s']:.1f} ms (own {split['laser_steps_own_ms_per_log_s']:.1f})")
+    alone = fused["filter_step_methods_ms"]
+    print("  the filters' calls by method, in the camera steps (calls per step, median ms a call) and in the FPF step "
+          "alone (median ms): " + "; ".join(
+              f"{name} {m['calls_per_step']:.2f} x {m['ms_per_call']:.3f} ms against {alone.get(name, math.nan):.3f}"
+              for name, m in sorted(split["camera_step_filter_methods"].items())))
     if mem is None:
         return 0
     print(f"\nmemory over a {mem['log_min']:.0f}-minute simulated log (target: peak RSS at most {TARGET_RSS_MB:g} MB): "
