@@ -95,9 +95,10 @@ def _positive_definite(c: NDArray[np.float64]) -> bool:
     if not (symmetric and c00 > 0.0):
         return False
     # The sign of c00 c11 − b c10 on floats is LAPACK's (its LU's rounding is a few ε of |c00 c11| + |b c10|) unless
-    # the two products nearly cancel: only then ask LAPACK, so the answer is always its own, without its call.
+    # the two products nearly cancel, or the determinant is near underflow (numpy's det is sign · exp(log |det|)):
+    # only then ask LAPACK, so the answer is always its own, without its call.
     ad, bc = c00 * c11, b * c10
-    if math.isfinite(ad) and math.isfinite(bc) and abs(ad - bc) > 1e-12 * (abs(ad) + abs(bc)):
+    if math.isfinite(ad) and math.isfinite(bc) and abs(ad - bc) > max(1e-12 * (abs(ad) + abs(bc)), 1e-290):
         return ad - bc > 0.0
     return _det(c) > 0.0
 
