@@ -19,9 +19,11 @@ Each step (a laser scan, with whatever camera detections share its stamp):
    together (``confirm_pairs``), and dropped only after ``lost_timeout_s`` without a detection;
 6. the target: the first confirmed track whose colour matches the target reference (the paper's given
    reference histogram of the target's shoes; without one, the first confirmed track, whose histograms
-   then become the reference). When the target's track is lost, the next confirmed track that matches
-   the reference *inherits the target id* (re-acquisition). When another confirmed track matches the
-   reference clearly better than the target's current track for a while, the target id moves to it.
+   then become the reference): a clear match (``target_match``), or a weaker one (up to ``colour_gate``) that
+   every other confirmed track matches worse by ``target_switch_margin``. When the target's track is lost, the
+   next confirmed track that matches the reference *inherits the target id* (re-acquisition). When another
+   confirmed track matches the reference clearly better than the target's current track for a while, the target
+   id moves to it.
    A colour-blind tracker (``use_colour=False``) ignores histograms and colour evidence; it re-acquires the
    nearest confirmed track to where the target was lost.
 
@@ -182,7 +184,9 @@ class TrackerConfig(BaseModel):
     use_colour: bool = True  # False: a colour-blind tracker (ignores histograms and colour evidence)
     colour_sigma: float = Field(0.2, gt=0)  # σ_B of the colour cost (D_B/σ_B)² [-]
     colour_gate: float = Field(0.5, gt=0, le=1)  # a camera detection farther than this from a model is not it [-]
-    target_match: float = Field(0.35, gt=0, le=1)  # mean D_B to the reference to be the target [-]
+    # Mean D_B to the reference [-] of a clear match, chosen as the target whatever the other tracks; a track up to
+    # colour_gate is chosen only when the other confirmed tracks match worse by target_switch_margin (_choose_target)
+    target_match: float = Field(0.35, gt=0, le=1)
     target_switch_margin: float = Field(0.2, ge=0)  # another track must match better by this to take the id [-]
     colour_memory: float = Field(0.9, ge=0, lt=1)  # weight of the past in a track's running D_B and model [-]
     # A track's own shoe model is used (and gates) only after this many histograms [-]: one wrong pairing
@@ -491,12 +495,30 @@ class Tracker:
         step's colour evidence (positions (N, 2) in the tracking frame → D_B (N,)): ``sqrt(max(D_j² − D_t², 0))``
         with D_t the evidence at the target's predicted position, so that ``associate``'s colour cost
         (·/σ_B)² is the Eq. 17 log likelihood ratio of the detection's place against the prediction's; {} when
-        no active track is the target."""
+        no active track is the target.
+
+        The distances are the image's own, D, when the evidence carries its colour confidence c
+        (:class:`~fusetrack.types.ConfidenceWeighedEvidence`, the vision front end's), not the filters' D' =
+        1 − c (1 − D). Why: c is the share of the reference that the image's floor, walls and trousers do not also
+        have. Where they have it, the boxes off the shoes already take it up (their back-projection is the
+        background's) and D is already lower there: the image's own contrast between two of its places, D_j − D_t,
+        is already net of the background. The weight D' scales that contrast by c once more, D'_j − D'_t =
+        c (D_j − D_t), which is right for the filter's particle weights (c keeps a cloud off a floor of the
+        shoes' colour: absolute levels) but counts the background twice in a test between two places of one
+        image. The test only refuses: a right detection refused costs the track one step without the laser, a
+        wrong one taken moves the cloud onto the neighbour for good (the colour weight cannot pull a cloud back
+        across more than its spread; docs/vision.md, § The crossing, session 8). At c = 0 the image tells nothing
+        and D' = 1 everywhere: nothing is refused. On the realistic crossing's seed 1 at 21.20 s the leg pair of A's
+        and B's legs read D' 0.90 against 0.78 at the prediction, c 0.67: √(D'_j² − D'_t²) 0.45, under the gate
+        0.5; its own distances 0.85 and 0.67, 0.52: refused (docs/vision.md, § The crossing, session 9)."""
         target = next((t for t in active if t.id == self.target_id), None)
         if target is None:
             return {}
         xy = _positions(dets, laser_idx, pose)
-        d = np.asarray(evidence(np.vstack([self._estimate(target).mean[None, :2], xy])), dtype=np.float64)
+        places = np.vstack([self._estimate(target).mean[None, :2], xy])
+        # the image's own distances, not the ones its colour confidence flattened (docstring)
+        unweighed = getattr(evidence, "unweighed", None)
+        d = np.asarray(evidence(places) if unweighed is None else unweighed(places), dtype=np.float64)
         if not np.all(np.isfinite(d)):
             return {}
         rel = np.sqrt(np.maximum(d[1:] ** 2 - d[0] ** 2, 0.0))
@@ -753,10 +775,22 @@ class Tracker:
         if not confirmed:
             return
         if use_ref:
-            cands = [t for t in confirmed if not np.isnan(t.target_d) and t.target_d <= cfg.target_match]
+            # A clear match (target_match) is chosen whatever the others; a weaker one, up to colour_gate (a camera
+            # detection farther than that from a model is not it), only when every other confirmed track that has
+            # a colour matches worse by target_switch_margin, the margin that moving the id to another track needs:
+            # the first plausible person, alone, is the target, and a look-alike who comes later does not take the
+            # id unless it matches clearly better. On the realistic crossing's seed 3 A's white trainers read 0.39 to
+            # the shown reference, B's charcoal ones with a white sole 0.26-0.36: with target_match alone A was
+            # never the target and B was chosen when he came (docs/vision.md, § The crossing, session 9).
+            cands = sorted((t for t in confirmed if not np.isnan(t.target_d) and t.target_d <= cfg.colour_gate),
+                           key=lambda t: t.target_d)
             if not cands:
                 return
-            chosen = min(cands, key=lambda t: t.target_d)
+            chosen = cands[0]
+            others = [t.target_d for t in confirmed if t is not chosen and not np.isnan(t.target_d)]
+            if chosen.target_d > cfg.target_match and any(d < chosen.target_d + cfg.target_switch_margin
+                                                          for d in others):
+                return
         elif self.target_id is None:
             ahead = [t for t in confirmed if self._ahead(t, pose)]
             if not ahead:

@@ -28,7 +28,7 @@ from fusetrack.filters.base import CAMERA, ColourEvidence, RangeBearing
 from fusetrack.geometry.se2 import Pose2D, rotate_translate, rotation_matrix, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
-from fusetrack.types import Detection
+from fusetrack.types import ConfidenceWeighedEvidence, Detection
 from fusetrack.vision.colour import ColourFrame, check_image, check_reference, remember
 from fusetrack.vision.projection import (
     box_silhouette_areas,
@@ -860,4 +860,5 @@ def _colour_evidence(
         kern.evidence_values(integral, u_min, v_min, edges, good, bp_scale, m_ref, confidence, out)
         return out
 
-    return evidence
+    # the confidence travels with the evidence: the tracker's laser-step test reads the image's own distances
+    return ConfidenceWeighedEvidence(evidence, float(confidence))
