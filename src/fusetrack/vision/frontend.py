@@ -782,7 +782,9 @@ def colour_evidence(
     image, behind the camera, or less than ``evidence_min_visible`` inside give 1.0 (no evidence).
     The image's colour confidence c (:func:`fusetrack.vision.shoes.likelihood_table`: the share of the
     reference the floor, walls and trousers of this image do not also have) weighs the result,
-    ``D' = 1 − c (1 − D)``: at c = 0 every position gets 1, and the filter's colour weight changes nothing.
+    ``D' = 1 − c (1 − D)``: at c = 0 every position gets 1, and the filter's colour weight changes nothing. The
+    result is a :class:`~fusetrack.types.ConfidenceWeighedEvidence`: it carries c, and gives D back by ``unweighed``
+    (the tracker's laser-step colour test reads D).
 
     ``image``: an Image, CompressedImage, BGR array, or the image's
     :class:`~fusetrack.vision.colour.ColourFrame` (the detector's, so the colours are converted once a frame).
