@@ -28,7 +28,7 @@ from fusetrack.filters.base import CAMERA, ColourEvidence, RangeBearing
 from fusetrack.geometry.se2 import Pose2D, rotate_translate, rotation_matrix, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
-from fusetrack.types import Detection
+from fusetrack.types import ConfidenceWeighedEvidence, Detection
 from fusetrack.vision.colour import ColourFrame, check_image, check_reference, remember
 from fusetrack.vision.projection import (
     box_silhouette_areas,
@@ -782,7 +782,9 @@ def colour_evidence(
     image, behind the camera, or less than ``evidence_min_visible`` inside give 1.0 (no evidence).
     The image's colour confidence c (:func:`fusetrack.vision.shoes.likelihood_table`: the share of the
     reference the floor, walls and trousers of this image do not also have) weighs the result,
-    ``D' = 1 − c (1 − D)``: at c = 0 every position gets 1, and the filter's colour weight changes nothing.
+    ``D' = 1 − c (1 − D)``: at c = 0 every position gets 1, and the filter's colour weight changes nothing. The
+    result is a :class:`~fusetrack.types.ConfidenceWeighedEvidence`: it carries c, and gives D back by ``unweighed``
+    (the tracker's laser-step colour test reads D).
 
     ``image``: an Image, CompressedImage, BGR array, or the image's
     :class:`~fusetrack.vision.colour.ColourFrame` (the detector's, so the colours are converted once a frame).
@@ -860,4 +862,5 @@ def _colour_evidence(
         kern.evidence_values(integral, u_min, v_min, edges, good, bp_scale, m_ref, confidence, out)
         return out
 
-    return evidence
+    # the confidence travels with the evidence: the tracker's laser-step test reads the image's own distances
+    return ConfidenceWeighedEvidence(evidence, float(confidence))
