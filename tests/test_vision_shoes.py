@@ -267,3 +267,56 @@ def test_a_slivers_box_distance_does_not_set_the_pair_choices_lowest() -> None:
     assert _choose([a, b, c], anyone, 0.1, dist, lambda r: r is not c) == [a, b]
     assert _choose([a, b, c], anyone, 0.1, dist, lambda r: r is a) == [a, c]
     assert _choose([a, b, c], anyone, None, dist) == [a, b]  # the margin off: the most pixels
+
+
+def _grey_shoes_on_a_light_floor(gain: float) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
+    """A light grey floor (200) with two grey shoes (upper 120, 24 px; white sole 220, 6 px) under ``gain`` × the
+    reference's exposure; the uppers' boxes (u0, v0, w, h)."""
+    img = np.empty((480, 640, 3), np.uint8)
+    img[:] = 200
+    uppers = [(200, 300, 40, 24), (300, 310, 40, 24)]
+    for u0, v0, w, h in uppers:
+        img[v0 : v0 + h, u0 : u0 + w] = 120
+        img[v0 + h : v0 + h + 6, u0 : u0 + w] = 220
+    return cv2.convertScaleAbs(img, alpha=gain), uppers
+
+
+def test_an_exposure_look_finds_grey_shoes_that_a_dark_frame_puts_in_the_floors_value_bin() -> None:
+    """The reference is 70 % upper (120: value bin 1 of 4, 64-127), 30 % sole (220: bin 3). At the reference's
+    exposure the floor (200) is in bin 3 with the sole, the upper alone in bin 1: the uppers are found. A frame at
+    0.55 of that exposure (auto-exposure on a bright floor) has floor 110, upper 66, sole 121: all in bin 1, the
+    shoes are not found without exposure looks. The look at 1/0.55 brings the grey levels back (200, 120, 220 after
+    rounding) and finds the uppers at their drawn boxes; a look at a gain that keeps them in one bin (1.1) finds
+    nothing; the default looks' 1.6 puts floor, upper and sole in bins 2, 1, 3 (176, 106, 194): the whole shoes."""
+    ref = reference_from_regions([patch((120, 120, 120), 20)[:14], patch((220, 220, 220), 20)[:6]], value=True)
+    assert ref[-1, 1] == pytest.approx(0.7) and ref[-1, 3] == pytest.approx(0.3)
+    inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
+    bright, uppers = _grey_shoes_on_a_light_floor(1.0)
+    det = detect_shoes(bright, ref, ShoeConfig(), accept=inside)
+    assert det is not None and sorted(r.bbox for r in det.regions) == uppers and det.exposure_gain == 1.0
+    dark, _ = _grey_shoes_on_a_light_floor(0.55)
+    assert int(dark[0, 0, 0]) == 110 and int(dark[300, 200, 0]) == 66 and int(dark[326, 200, 0]) == 121
+    assert detect_shoes(dark, ref, ShoeConfig(exposure_gains=()), accept=inside) is None
+    assert detect_shoes(dark, ref, ShoeConfig(exposure_gains=(1.1,)), accept=inside) is None
+    det = detect_shoes(dark, ref, ShoeConfig(exposure_gains=(1.1, 1 / 0.55)), accept=inside)
+    assert det is not None and sorted(r.bbox for r in det.regions) == uppers
+    assert det.exposure_gain == pytest.approx(1 / 0.55)
+    det = detect_shoes(dark, ref, ShoeConfig(), accept=inside)
+    assert det is not None and det.exposure_gain == 1.6
+    assert sorted(r.bbox for r in det.regions) == [(u0, v0, w, h + 6) for u0, v0, w, h in uppers]
+
+
+def test_an_exposure_look_is_the_colour_frame_of_the_scaled_image() -> None:
+    """``ColourFrame.with_exposure(g)`` against the HSV of the BGR image scaled by g, g = 2 on channels below 128
+    (each scaled channel an exact integer, none saturating): V is the scaled image's exactly, and H and S, which
+    depend on the channels' ratios only, within OpenCV's one level of rounding."""
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 128, (60, 80, 3), dtype=np.uint8)
+    gain = 2.0
+    ours = ColourFrame(img).with_exposure(gain).hsv.astype(int)
+    theirs = to_hsv(cv2.convertScaleAbs(img, alpha=gain)).astype(int)
+    assert np.array_equal(ours[..., 2], theirs[..., 2])
+    dh = np.abs(ours[..., 0] - theirs[..., 0])
+    assert np.all(np.minimum(dh, 180 - dh) <= 1) and np.all(np.abs(ours[..., 1] - theirs[..., 1]) <= 1)
+    with pytest.raises(InputError, match="exposure gain"):
+        ColourFrame(img).with_exposure(0.0)

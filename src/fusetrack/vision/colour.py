@@ -374,9 +374,10 @@ class ColourFrame:
     ``shape`` (H, W).
     """
 
-    def __init__(self, image: object, bins: int = DEFAULT_BINS) -> None:
+    def __init__(self, image: object, bins: int = DEFAULT_BINS, hsv: NDArray[np.uint8] | None = None) -> None:
         self.bins = _check_bins(bins)
-        self.hsv = to_hsv(image)
+        # ``hsv``: the image already in HSV (:meth:`with_exposure`), ``image`` then unused
+        self.hsv = to_hsv(image) if hsv is None else hsv
         self.shape: tuple[int, int] = self.hsv.shape[:2]
         self._achromatic: NDArray[np.uint8] | None = None
         self._codes: NDArray[np.uint8] | None = None
@@ -399,6 +400,20 @@ class ColourFrame:
             kernels().frame_codes(self.hsv, _pair_codes(self.bins), _CODE_TABLES[self.bins][1], codes, counts)
             self._codes = codes
             self._code_counts = counts.astype(np.float32).reshape(256, 1)  # float32, as cv2.calcHist counts
+
+    def with_exposure(self, gain: float) -> ColourFrame:
+        """This image as it would be under ``gain`` × its exposure: V scaled by ``gain`` (rounded, saturating at
+        255), H and S as they are (a gain on B, G and R keeps their ratios, so their hue and saturation, where no
+        channel saturates). A new frame of the same bins; the value bins (:data:`VALUE_BINS`, absolute grey levels)
+        are what it moves."""
+        import cv2
+
+        if not (math.isfinite(gain) and gain > 0):
+            raise InputError(f"exposure gain {gain!r}: must be a positive number")
+        lut = np.clip(np.rint(np.arange(256) * gain), 0, 255).astype(np.uint8)
+        hsv = self.hsv.copy()
+        hsv[..., 2] = cv2.LUT(np.ascontiguousarray(self.hsv[..., 2]), lut)
+        return ColourFrame(None, self.bins, hsv=hsv)
 
     @property
     def hs_codes(self) -> NDArray[np.uint8] | None:

@@ -144,6 +144,16 @@ class ShoeConfig(BaseModel):
     # 0.731 / 0.941 at 0, 0.740 / 0.953 at 0.05, 0.739 / 0.951 at 0.1). Of the target's kept regions on the dev set
     # 10 % fill less than 0.043 of their envelope, of the kept regions not on a shoe half less than 0.052 [-].
     pair_colour_min_fill: float = Field(0.05, ge=0, le=1)
+    # Exposure looks (Round 8): the value bins are absolute grey levels, and auto-exposure, the light's drift and
+    # vignetting scale a frame's grey levels by 0.4-2 (sim: gain 0.6-1.8 x light 0.85-1.15 x vignetting 0.65-1), so
+    # a grey upper at 120 can be at 62 on a bright tiled floor, in the floor's and the walls' value bin. When no
+    # pair is found (after the local look), the detector looks again at the image with its V scaled by each of
+    # these gains (ColourFrame.with_exposure: H and S kept), with the image's own colour model (no local background),
+    # and takes the pair of two regions each filling pair_colour_min_fill of its envelope (no speck) of the look
+    # with the highest colour confidence (ShoeDetection.exposure_gain says which). 1/0.6 and 1/1.4: the simulator's
+    # auto-exposure gain range 0.6-1.8 from either end. Dev set (Round 8, docs/vision.md): recall dark 0.775 ->
+    # 0.898, light 0.742 -> 0.834 with (1.6, 0.7) and no fill rule. Empty: off [-].
+    exposure_gains: tuple[float, ...] = (1.6, 0.7)
 
 
 @dataclass(frozen=True)
@@ -196,6 +206,8 @@ class ShoeDetection:
     #: (2, 2) [px] each of two kept regions' own lowest contact point, in ``regions``' order (T¹ and T², unsorted);
     #: None for one kept region.
     region_points: NDArray[np.float64] | None = None
+    #: The exposure gain of the look that found these shoes (``ShoeConfig.exposure_gains``); 1: the image as it is.
+    exposure_gain: float = 1.0
 
     @property
     def midpoint(self) -> NDArray[np.float64]:
@@ -543,6 +555,21 @@ def _box_distance(frame: ColourFrame, value: bool, region: ShoeRegion, margin: f
     return distance_to_whole(own + np.clip(rest, 0.0, None))
 
 
+_PLAIN_CONFIGS: dict[ShoeConfig, ShoeConfig] = {}
+
+
+def _without_exposure_looks(cfg: ShoeConfig) -> ShoeConfig:
+    """The setting of one exposure look: ``cfg`` with ``exposure_gains`` empty and the local background off (made
+    once per setting)."""
+    out = _PLAIN_CONFIGS.get(cfg)
+    if out is None:
+        # the image's own colour model only (no local background: below min_confidence nothing): measured on the
+        # dev set (Round 8), the local background inside the looks added false pairs for no recall
+        out = _PLAIN_CONFIGS[cfg] = cfg.model_copy(update={"exposure_gains": (), "local_fallback": False,
+                                                           "local_max_share": 1.0})
+    return out
+
+
 def detect_shoes(
     image: ArrayLike,
     reference: ArrayLike,
@@ -593,6 +620,18 @@ def detect_shoes(
         alt_kept = _choose([r for r in alt if r.kept], pair)
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
+    if cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0])):
+        # no pair at this exposure: the image under other exposures (the value bins move), the most confident pair
+        plain = _without_exposure_looks(cfg)
+        best: ShoeDetection | None = None
+        for gain in cfg.exposure_gains:
+            det = detect_shoes(frame.with_exposure(gain), reference, plain, accept, pair, both, shoe_box, shoe_area)
+            if det is None or len(det.regions) != 2 or (reliable is not None and not all(map(reliable, det.regions))):
+                continue  # a pair of two shoes, each filling pair_colour_min_fill of its envelope (not a speck)
+            if best is None or det.confidence > best.confidence:
+                best = replace(det, exposure_gain=float(gain))
+        if best is not None:
+            return best
     if not kept or (confidence < cfg.min_confidence and cfg.local_max_share >= 1.0):
         return None
     c = cfg.cell_px
