@@ -558,6 +558,12 @@ def _box_distance(frame: ColourFrame, value: bool, region: ShoeRegion, margin: f
 _PLAIN_CONFIGS: dict[ShoeConfig, ShoeConfig] = {}
 
 
+def _has_value_bins(reference: ArrayLike) -> bool:
+    """Whether ``reference`` is (m + 1, m), H-S plus value bins (:mod:`fusetrack.vision.colour`)."""
+    shape = np.shape(reference)
+    return len(shape) == 2 and shape[0] == shape[1] + 1
+
+
 def _without_exposure_looks(cfg: ShoeConfig) -> ShoeConfig:
     """The setting of one exposure look: ``cfg`` with ``exposure_gains`` empty and the local background off (made
     once per setting)."""
@@ -620,8 +626,10 @@ def detect_shoes(
         alt_kept = _choose([r for r in alt if r.kept], pair)
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
-    if cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0])):
-        # no pair at this exposure: the image under other exposures (the value bins move), the most confident pair
+    if (cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
+            and _has_value_bins(reference)):
+        # no pair at this exposure: the image under other exposures (the value bins move), the most confident pair;
+        # an H-S reference (the paper's, the plain look's) sees no exposure (hue and saturation do not move)
         plain = _without_exposure_looks(cfg)
         best: ShoeDetection | None = None
         for gain in cfg.exposure_gains:
