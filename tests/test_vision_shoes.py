@@ -320,3 +320,5 @@ def test_an_exposure_look_is_the_colour_frame_of_the_scaled_image() -> None:
     assert np.all(np.minimum(dh, 180 - dh) <= 1) and np.all(np.abs(ours[..., 1] - theirs[..., 1]) <= 1)
     with pytest.raises(InputError, match="exposure gain"):
         ColourFrame(img).with_exposure(0.0)
+    with pytest.raises(ValueError, match="exposure_gains"):
+        ShoeConfig(exposure_gains=(1.6, 0.0))

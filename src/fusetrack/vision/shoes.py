@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -153,7 +154,7 @@ class ShoeConfig(BaseModel):
     # with the highest colour confidence (ShoeDetection.exposure_gain says which). 1/0.6 and 1/1.4: the simulator's
     # auto-exposure gain range 0.6-1.8 from either end. Dev set (Round 8, docs/vision.md): recall dark 0.775 ->
     # 0.898, light 0.742 -> 0.834 with (1.6, 0.7) and no fill rule. Empty: off [-].
-    exposure_gains: tuple[float, ...] = (1.6, 0.7)
+    exposure_gains: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = (1.6, 0.7)
 
 
 @dataclass(frozen=True)
