@@ -152,8 +152,10 @@ class ShoeConfig(BaseModel):
     # these gains (ColourFrame.with_exposure: H and S kept), with the image's own colour model (no local background),
     # and takes the pair of two regions each filling pair_colour_min_fill of its envelope (no speck) of the look
     # with the highest colour confidence (ShoeDetection.exposure_gain says which). 1/0.6 and 1/1.4: the simulator's
-    # auto-exposure gain range 0.6-1.8 from either end. Dev set (Round 8, docs/vision.md): recall dark 0.775 ->
-    # 0.898, light 0.742 -> 0.834 with (1.6, 0.7) and no fill rule. Empty: off [-].
+    # auto-exposure gain range 0.6-1.8 from either end. Dev set (Round 8, docs/vision.md), off -> on: recall /
+    # precision dark 0.775 / 0.921 -> 0.855 / 0.919, light 0.742 / 0.953 -> 0.797 / 0.933 (with the local
+    # background in the looks and no fill rule 0.898 / 0.912, 0.834 / 0.921); held out dark 0.711 -> 0.914,
+    # light 0.415 -> 0.554. Only for references with value bins (H-S does not move with a gain). Empty: off [-].
     exposure_gains: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = (1.6, 0.7)
 
 
@@ -190,7 +192,8 @@ class ShoeDetection:
     :func:`likelihood_table`) [-] — when a region was kept by the whole-shoe test, the kept regions' own distances
     (:attr:`ShoeRegion.whole_distance` for those) weighted by area; ``histogram`` their histogram (the reference's
     shape); ``candidates`` every candidate region considered (kept or not); ``confidence`` the image's colour
-    confidence [0, 1] (:func:`fusetrack.vision.colour.colour_confidence`; 1 without the background model).
+    confidence [0, 1] (:func:`fusetrack.vision.colour.colour_confidence`; 1 without the background model; for a
+    detection of an exposure look, :attr:`exposure_gain` ≠ 1, that of the image at that gain).
     """
 
     regions: tuple[ShoeRegion, ...]
