@@ -322,3 +322,38 @@ def test_an_exposure_look_is_the_colour_frame_of_the_scaled_image() -> None:
         ColourFrame(img).with_exposure(0.0)
     with pytest.raises(ValueError, match="exposure_gains"):
         ShoeConfig(exposure_gains=(1.6, 0.0))
+
+
+def test_an_exposure_looks_pair_must_match_the_whole_reference_as_the_targets_own_pairs_do() -> None:
+    """``exposure_max_box_distance`` (0.52): a look's pair is kept only when its area-weighted box distance to the
+    whole reference is at most that. Reference: 70 % grey upper (value bin 1), 30 % white sole (bin 3). In a frame
+    at 0.55 of its exposure the look at 1/0.55 finds the target's grey uppers (their box holds the upper alone, the
+    sole is below it): box distance sqrt(1 - sqrt(0.7)) = 0.404, kept. A look-alike whose uppers have a 24 × 12 px
+    panel of grey 170 (bin 2, not in the reference) inside each 40 × 24 px upper: the region is the upper's ring
+    (672 px, bin 1), its box adds the panel (288 px, bin 2; the floor around is bin 3 and explains none of it), so
+    the box distance is sqrt(1 - sqrt(0.7 × 0.7)) = sqrt(0.3) = 0.548: refused with the guard, found without it."""
+    ref = reference_from_regions([patch((120, 120, 120), 20)[:14], patch((220, 220, 220), 20)[:6]], value=True)
+    inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
+    one_look = ShoeConfig(exposure_gains=(1 / 0.55,))
+    assert one_look.exposure_max_box_distance == 0.52
+    target, uppers = _grey_shoes_on_a_light_floor(0.55)
+    det = detect_shoes(target, ref, one_look, accept=inside)
+    assert det is not None and det.exposure_gain == pytest.approx(1 / 0.55)
+    assert sorted(r.bbox for r in det.regions) == uppers
+    for r in det.regions:
+        assert r.box_distance == pytest.approx(np.sqrt(1 - np.sqrt(0.7)), abs=0.01)
+    img = np.full((480, 640, 3), 200, np.uint8)
+    for u0, v0, w, h in uppers:
+        img[v0 : v0 + h, u0 : u0 + w] = 120
+        img[v0 + 6 : v0 + 18, u0 + 8 : u0 + 32] = 170
+    look_alike = cv2.convertScaleAbs(img, alpha=0.55)
+    assert detect_shoes(look_alike, ref, one_look, accept=inside) is None
+    det = detect_shoes(look_alike, ref, one_look.model_copy(update={"exposure_max_box_distance": None}),
+                       accept=inside)
+    assert det is not None and sorted(r.bbox for r in det.regions) == uppers
+    assert all(r.area == 40 * 24 - 24 * 12 for r in det.regions)
+    from fusetrack.vision.shoes import _with_box_distances
+
+    det = _with_box_distances(det, ColourFrame(look_alike).with_exposure(1 / 0.55), ref, 0.25)
+    for r in det.regions:
+        assert r.box_distance == pytest.approx(np.sqrt(0.3), abs=0.01)

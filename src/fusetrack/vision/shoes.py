@@ -157,6 +157,13 @@ class ShoeConfig(BaseModel):
     # background in the looks and no fill rule 0.898 / 0.912, 0.834 / 0.921); held out dark 0.711 -> 0.914,
     # light 0.415 -> 0.554. Only for references with value bins (H-S does not move with a gain). Empty: off [-].
     exposure_gains: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = (1.6, 0.7)
+    # ... and a look's pair must match the whole reference as well as the target's own pairs found without a look
+    # mostly do: its two regions' box distances (ShoeRegion.box_distance, in the look's image), area-weighted, at
+    # most this. The looks run when no pair is found, often when the target is not in view, so they search hardest
+    # where a look-alike is all there is. The 90th percentile of that pooled box distance over the target's
+    # detections without a look on the dev set (Round 8, 2924 detections: 5th / 50th / 90th / 95th percentile 0.20
+    # / 0.40 / 0.52 / 0.55); the looks' pairs on the second person at D_B >= 0.3 there: 0.49-0.68. None: off [-].
+    exposure_max_box_distance: float | None = Field(0.52, gt=0, le=1)
 
 
 @dataclass(frozen=True)
@@ -559,6 +566,26 @@ def _box_distance(frame: ColourFrame, value: bool, region: ShoeRegion, margin: f
     return distance_to_whole(own + np.clip(rest, 0.0, None))
 
 
+def _with_box_distances(det: ShoeDetection, frame: ColourFrame, reference: ArrayLike,
+                        margin: float) -> ShoeDetection:
+    """``det`` with each region's :attr:`ShoeRegion.box_distance` in ``frame`` (:func:`_box_distance`), computed
+    for the regions that do not have it yet."""
+    if all(r.box_distance is not None for r in det.regions):
+        return det
+    ref = check_reference(reference)
+    value, to_whole = ref.shape[0] == ref.shape[1] + 1, bhattacharyya_to(ref)
+    regions = tuple(r if r.box_distance is not None else
+                    replace(r, box_distance=_box_distance(frame, value, r, margin, to_whole)) for r in det.regions)
+    return replace(det, regions=regions)
+
+
+def _pooled_box_distance(regions: tuple[ShoeRegion, ...]) -> float:
+    """The regions' box distances (each set) weighted by their areas [-]."""
+    areas = np.array([r.area for r in regions], np.float64)
+    dists = np.array([r.box_distance for r in regions], np.float64)
+    return float(areas @ dists / areas.sum())
+
+
 _PLAIN_CONFIGS: dict[ShoeConfig, ShoeConfig] = {}
 
 
@@ -637,9 +664,14 @@ def detect_shoes(
         plain = _without_exposure_looks(cfg)
         best: ShoeDetection | None = None
         for gain in cfg.exposure_gains:
-            det = detect_shoes(frame.with_exposure(gain), reference, plain, accept, pair, both, shoe_box, shoe_area)
+            look = frame.with_exposure(gain)
+            det = detect_shoes(look, reference, plain, accept, pair, both, shoe_box, shoe_area)
             if det is None or len(det.regions) != 2 or (reliable is not None and not all(map(reliable, det.regions))):
                 continue  # a pair of two shoes, each filling pair_colour_min_fill of its envelope (not a speck)
+            if cfg.exposure_max_box_distance is not None:
+                det = _with_box_distances(det, look, reference, cfg.local_margin)
+                if _pooled_box_distance(det.regions) > cfg.exposure_max_box_distance:
+                    continue  # matches the whole reference worse than the target's own pairs mostly do
             if best is None or det.confidence > best.confidence:
                 best = replace(det, exposure_gain=float(gain))
         if best is not None:
