@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -144,6 +145,25 @@ class ShoeConfig(BaseModel):
     # 0.731 / 0.941 at 0, 0.740 / 0.953 at 0.05, 0.739 / 0.951 at 0.1). Of the target's kept regions on the dev set
     # 10 % fill less than 0.043 of their envelope, of the kept regions not on a shoe half less than 0.052 [-].
     pair_colour_min_fill: float = Field(0.05, ge=0, le=1)
+    # Exposure looks (Round 8): the value bins are absolute grey levels, and auto-exposure, the light's drift and
+    # vignetting scale a frame's grey levels by 0.4-2 (sim: gain 0.6-1.8 x light 0.85-1.15 x vignetting 0.65-1), so
+    # a grey upper at 120 can be at 62 on a bright tiled floor, in the floor's and the walls' value bin. When no
+    # pair is found (after the local look), the detector looks again at the image with its V scaled by each of
+    # these gains (ColourFrame.with_exposure: H and S kept), with the image's own colour model (no local background),
+    # and takes the pair of two regions each filling pair_colour_min_fill of its envelope (no speck) of the look
+    # with the highest colour confidence (ShoeDetection.exposure_gain says which). 1/0.6 and 1/1.4: the simulator's
+    # auto-exposure gain range 0.6-1.8 from either end. Dev set (Round 8, docs/vision.md), off -> on: recall /
+    # precision dark 0.775 / 0.921 -> 0.855 / 0.919, light 0.742 / 0.953 -> 0.797 / 0.933 (with the local
+    # background in the looks and no fill rule 0.898 / 0.912, 0.834 / 0.921); held out dark 0.711 -> 0.914,
+    # light 0.415 -> 0.554. Only for references with value bins (H-S does not move with a gain). Empty: off [-].
+    exposure_gains: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = (1.6, 0.7)
+    # ... and a look's pair must match the whole reference as well as the target's own pairs found without a look
+    # mostly do: its two regions' box distances (ShoeRegion.box_distance, in the look's image), area-weighted, at
+    # most this. The looks run when no pair is found, often when the target is not in view, so they search hardest
+    # where a look-alike is all there is. The 90th percentile of that pooled box distance over the target's
+    # detections without a look on the dev set (Round 8, 2924 detections: 5th / 50th / 90th / 95th percentile 0.20
+    # / 0.40 / 0.52 / 0.55); the looks' pairs on the second person at D_B >= 0.3 there: 0.49-0.68. None: off [-].
+    exposure_max_box_distance: float | None = Field(0.52, gt=0, le=1)
 
 
 @dataclass(frozen=True)
@@ -179,7 +199,8 @@ class ShoeDetection:
     :func:`likelihood_table`) [-] — when a region was kept by the whole-shoe test, the kept regions' own distances
     (:attr:`ShoeRegion.whole_distance` for those) weighted by area; ``histogram`` their histogram (the reference's
     shape); ``candidates`` every candidate region considered (kept or not); ``confidence`` the image's colour
-    confidence [0, 1] (:func:`fusetrack.vision.colour.colour_confidence`; 1 without the background model).
+    confidence [0, 1] (:func:`fusetrack.vision.colour.colour_confidence`; 1 without the background model; for a
+    detection of an exposure look, :attr:`exposure_gain` ≠ 1, that of the image at that gain).
     """
 
     regions: tuple[ShoeRegion, ...]
@@ -196,6 +217,8 @@ class ShoeDetection:
     #: (2, 2) [px] each of two kept regions' own lowest contact point, in ``regions``' order (T¹ and T², unsorted);
     #: None for one kept region.
     region_points: NDArray[np.float64] | None = None
+    #: The exposure gain of the look that found these shoes (``ShoeConfig.exposure_gains``); 1: the image as it is.
+    exposure_gain: float = 1.0
 
     @property
     def midpoint(self) -> NDArray[np.float64]:
@@ -543,6 +566,47 @@ def _box_distance(frame: ColourFrame, value: bool, region: ShoeRegion, margin: f
     return distance_to_whole(own + np.clip(rest, 0.0, None))
 
 
+def _with_box_distances(det: ShoeDetection, frame: ColourFrame, reference: ArrayLike,
+                        margin: float) -> ShoeDetection:
+    """``det`` with each region's :attr:`ShoeRegion.box_distance` in ``frame`` (:func:`_box_distance`), computed
+    for the regions that do not have it yet."""
+    if all(r.box_distance is not None for r in det.regions):
+        return det
+    ref = check_reference(reference)
+    value, to_whole = ref.shape[0] == ref.shape[1] + 1, bhattacharyya_to(ref)
+    regions = tuple(r if r.box_distance is not None else
+                    replace(r, box_distance=_box_distance(frame, value, r, margin, to_whole)) for r in det.regions)
+    return replace(det, regions=regions)
+
+
+def _pooled_box_distance(regions: tuple[ShoeRegion, ...]) -> float:
+    """The regions' box distances (each set) weighted by their areas [-]."""
+    areas = np.array([r.area for r in regions], np.float64)
+    dists = np.array([r.box_distance for r in regions], np.float64)
+    return float(areas @ dists / areas.sum())
+
+
+_PLAIN_CONFIGS: dict[ShoeConfig, ShoeConfig] = {}
+
+
+def _has_value_bins(reference: ArrayLike) -> bool:
+    """Whether ``reference`` is (m + 1, m), H-S plus value bins (:mod:`fusetrack.vision.colour`)."""
+    shape = np.shape(reference)
+    return len(shape) == 2 and shape[0] == shape[1] + 1
+
+
+def _without_exposure_looks(cfg: ShoeConfig) -> ShoeConfig:
+    """The setting of one exposure look: ``cfg`` with ``exposure_gains`` empty and the local background off (made
+    once per setting)."""
+    out = _PLAIN_CONFIGS.get(cfg)
+    if out is None:
+        # the image's own colour model only (no local background: below min_confidence nothing): measured on the
+        # dev set (Round 8), the local background inside the looks added false pairs for no recall
+        out = _PLAIN_CONFIGS[cfg] = cfg.model_copy(update={"exposure_gains": (), "local_fallback": False,
+                                                           "local_max_share": 1.0})
+    return out
+
+
 def detect_shoes(
     image: ArrayLike,
     reference: ArrayLike,
@@ -593,6 +657,25 @@ def detect_shoes(
         alt_kept = _choose([r for r in alt if r.kept], pair)
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
+    if (cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
+            and _has_value_bins(reference)):
+        # no pair at this exposure: the image under other exposures (the value bins move), the most confident pair;
+        # an H-S reference (the paper's, the plain look's) sees no exposure (hue and saturation do not move)
+        plain = _without_exposure_looks(cfg)
+        best: ShoeDetection | None = None
+        for gain in cfg.exposure_gains:
+            look = frame.with_exposure(gain)
+            det = detect_shoes(look, reference, plain, accept, pair, both, shoe_box, shoe_area)
+            if det is None or len(det.regions) != 2 or (reliable is not None and not all(map(reliable, det.regions))):
+                continue  # a pair of two shoes, each filling pair_colour_min_fill of its envelope (not a speck)
+            if cfg.exposure_max_box_distance is not None:
+                det = _with_box_distances(det, look, reference, cfg.local_margin)
+                if _pooled_box_distance(det.regions) > cfg.exposure_max_box_distance:
+                    continue  # matches the whole reference worse than the target's own pairs mostly do
+            if best is None or det.confidence > best.confidence:
+                best = replace(det, exposure_gain=float(gain))
+        if best is not None:
+            return best
     if not kept or (confidence < cfg.min_confidence and cfg.local_max_share >= 1.0):
         return None
     c = cfg.cell_px
