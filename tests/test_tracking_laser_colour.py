@@ -19,7 +19,7 @@ from fusetrack.filters.config import FilterConfig
 from fusetrack.geometry.se2 import Pose2D
 from fusetrack.tracking.colour import make_colour_evidence
 from fusetrack.tracking.tracker import Detection, Tracker, TrackerConfig
-from fusetrack.types import ConfidenceWeighedEvidence
+from fusetrack.types import ConfidenceWeightedEvidence
 
 STEP_NS = 100_000_000
 PERSON = np.array([2.0, 0.0])
@@ -97,30 +97,30 @@ def test_an_old_frame_is_not_used() -> None:
     assert used == (0,)
 
 
-def _weighed(level_at_person: float, background: float, confidence: float) -> ConfidenceWeighedEvidence:
+def _weighted(level_at_person: float, background: float, confidence: float) -> ConfidenceWeightedEvidence:
     """:func:`_evidence`, as the vision front end passes it on from an image of confidence c: D' = 1 − c (1 − D)."""
     raw = _evidence(level_at_person, background)
-    return ConfidenceWeighedEvidence(lambda xy: 1.0 - confidence * (1.0 - raw(xy)), confidence)
+    return ConfidenceWeightedEvidence(lambda xy: 1.0 - confidence * (1.0 - raw(xy)), confidence)
 
 
-def test_the_weighed_evidence_gives_back_the_images_own_distances() -> None:
+def test_the_weighted_evidence_gives_back_the_images_own_distances() -> None:
     # closed form: D = 1 − (1 − D') / c inverts D' = 1 − c (1 − D) for c > 0; at c = 0 (D' = 1) nothing to invert
     xy = np.array([PERSON, PHANTOM, [5.0, 5.0]])
     raw = _evidence(0.45, 0.9)(xy)
     for c in (1.0, 0.6, 0.25):
-        ev = _weighed(0.45, 0.9, c)
+        ev = _weighted(0.45, 0.9, c)
         np.testing.assert_allclose(ev(xy), 1.0 - c * (1.0 - raw), atol=1e-15)
-        np.testing.assert_allclose(ev.unweighed(xy), raw, atol=1e-12)
-    np.testing.assert_array_equal(_weighed(0.45, 0.9, 0.0).unweighed(xy), np.ones(3))
+        np.testing.assert_allclose(ev.unweighted(xy), raw, atol=1e-12)
+    np.testing.assert_array_equal(_weighted(0.45, 0.9, 0.0).unweighted(xy), np.ones(3))
 
 
 @pytest.mark.parametrize("confidence", [1.0, 0.25])
 def test_the_images_confidence_does_not_let_the_phantom_through(confidence: float) -> None:
     # The image's own distances: 0.45 at the person's shoes, 0.9 at the phantom, √(0.9² − 0.45²) = 0.78 above the gate
-    # (0.5). Weighed by c = 0.25 the filters see 0.86 and 0.975, √(0.975² − 0.8625²) = 0.45: under the gate, so a
+    # (0.5). Weighted by c = 0.25 the filters see 0.86 and 0.975, √(0.975² − 0.8625²) = 0.45: under the gate, so a
     # test on D' took the phantom at c = 0.25 (the realistic crossing's seed 1 at 21.20 s: 0.45 under D', 0.52 under
     # D; docs/vision.md, § The crossing, session 9). The test reads D, whatever c.
     assert math.sqrt(0.9**2 - 0.45**2) > TrackerConfig().colour_gate > math.sqrt(0.975**2 - 0.8625**2)
-    off, used = _after_phantom(0.1, _weighed(0.45, 0.9, confidence))
+    off, used = _after_phantom(0.1, _weighted(0.45, 0.9, confidence))
     assert used == ()
     assert off < 0.05

@@ -27,21 +27,21 @@ ColourEvidence = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 
 @dataclass(frozen=True)
-class ConfidenceWeighedEvidence:
+class ConfidenceWeightedEvidence:
     """A :data:`ColourEvidence` whose distances an image's colour confidence ``confidence`` = c in [0, 1] pulled
-    towards 1: calling it gives ``D' = 1 − c (1 − D)`` (N,) for world positions (N, 2) [m], as ``weighed`` does
-    (the filters' colour weight, Eq. 17, sees that); :meth:`unweighed` gives D itself, the image's own distances
+    towards 1: calling it gives ``D' = 1 − c (1 − D)`` (N,) for world positions (N, 2) [m], as ``weighted`` does
+    (the filters' colour weight, Eq. 17, sees that); :meth:`unweighted` gives D itself, the image's own distances
     (the vision front end's :func:`~fusetrack.vision.frontend.colour_evidence`)."""
 
-    weighed: ColourEvidence
+    weighted: ColourEvidence
     confidence: float
 
     def __call__(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
-        return self.weighed(positions)
+        return self.weighted(positions)
 
-    def unweighed(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
+    def unweighted(self, positions: NDArray[np.float64]) -> NDArray[np.float64]:
         """D = 1 − (1 − D') / c (N,) [-]; at c = 0 (the image cannot tell the colour: D' = 1 everywhere) D'."""
-        d = np.asarray(self.weighed(positions), dtype=np.float64)
+        d = np.asarray(self.weighted(positions), dtype=np.float64)
         if self.confidence <= 0.0:
             return d
         return np.clip(1.0 - (1.0 - d) / self.confidence, 0.0, 1.0)

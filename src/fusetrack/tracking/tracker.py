@@ -512,7 +512,7 @@ class Tracker:
         no active track is the target.
 
         The distances are the image's own, D, when the evidence carries its colour confidence c
-        (:class:`~fusetrack.types.ConfidenceWeighedEvidence`, the vision front end's), not the filters' D' =
+        (:class:`~fusetrack.types.ConfidenceWeightedEvidence`, the vision front end's), not the filters' D' =
         1 − c (1 − D). Why: c is the share of the reference that the image's floor, walls and trousers do not also
         have. Where they have it, the boxes off the shoes already take it up (their back-projection is the
         background's) and D is already lower there: the image's own contrast between two of its places, D_j − D_t,
@@ -531,8 +531,8 @@ class Tracker:
         xy = _positions(dets, laser_idx, pose)
         places = np.vstack([self._estimate(target).mean[None, :2], xy])
         # the image's own distances, not the ones its colour confidence flattened (docstring)
-        unweighed = getattr(evidence, "unweighed", None)
-        d = np.asarray(evidence(places) if unweighed is None else unweighed(places), dtype=np.float64)
+        unweighted = getattr(evidence, "unweighted", None)
+        d = np.asarray(evidence(places) if unweighted is None else unweighted(places), dtype=np.float64)
         if not np.all(np.isfinite(d)):
             return {}
         rel = np.sqrt(np.maximum(d[1:] ** 2 - d[0] ** 2, 0.0))

@@ -28,7 +28,7 @@ from fusetrack.filters.base import CAMERA, ColourEvidence, RangeBearing
 from fusetrack.geometry.se2 import Pose2D, rotate_translate, rotation_matrix, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
-from fusetrack.types import ConfidenceWeighedEvidence, Detection
+from fusetrack.types import ConfidenceWeightedEvidence, Detection
 from fusetrack.vision.colour import ColourFrame, check_image, check_reference, remember
 from fusetrack.vision.projection import (
     box_silhouette_areas,
@@ -783,7 +783,7 @@ def colour_evidence(
     The image's colour confidence c (:func:`fusetrack.vision.shoes.likelihood_table`: the share of the
     reference the floor, walls and trousers of this image do not also have) weighs the result,
     ``D' = 1 − c (1 − D)``: at c = 0 every position gets 1, and the filter's colour weight changes nothing. The
-    result is a :class:`~fusetrack.types.ConfidenceWeighedEvidence`: it carries c, and gives D back by ``unweighed``
+    result is a :class:`~fusetrack.types.ConfidenceWeightedEvidence`: it carries c, and gives D back by ``unweighted``
     (the tracker's laser-step colour test reads D).
 
     ``image``: an Image, CompressedImage, BGR array, or the image's
@@ -863,4 +863,4 @@ def _colour_evidence(
         return out
 
     # the confidence travels with the evidence: the tracker's laser-step test reads the image's own distances
-    return ConfidenceWeighedEvidence(evidence, float(confidence))
+    return ConfidenceWeightedEvidence(evidence, float(confidence))
