@@ -127,3 +127,25 @@ def test_scans_stream_with_the_offset(runs: dict) -> None:
     # a scan waits at most 0.5 s of log time for its odometry (5 scans at 7.5 Hz, one more of the front end's lag)
     assert runs["original"][3] <= 6
     assert runs["shifted"][3] <= 6
+
+
+def test_one_clock_drifting_against_record_time_is_not_an_offset() -> None:
+    """A log recorded from a simulator: header stamps in simulated time at a real-time factor of 0.3, record times in
+    wall time, so both topics' offsets from record time drift by 0.7 s per second together. Scans at 10 Hz against
+    odometry at 50 Hz, each recorded 20-60 ms after its stamp: one clock, no shift. Averaged apart over their first
+    50 messages (5 s of scans, 1 s of odometry) the two offsets would differ by 0.7 × (2.5 − 0.5) = 1.4 s."""
+    from fusetrack.io.clocks import ClockPairing
+
+    rtf, second = 0.3, 1_000_000_000
+    for offset_s, expected_s in ((0.0, 0.0), (130.0, -130.0), (-4.0, 4.0)):
+        pairing = ClockPairing()
+        events = [(k * second // 50 + 20_000_000, "odom") for k in range(1000)]
+        events += [(k * second // 10 + 60_000_000, "scan") for k in range(200)]
+        for record_ns, topic in sorted(events):
+            stamp = int(rtf * (record_ns - (20_000_000 if topic == "odom" else 60_000_000)))
+            if topic == "odom":
+                pairing.see_b(stamp, record_ns)
+            else:
+                pairing.see_a(stamp + int(offset_s * second), record_ns)
+        # to the transport delays' difference (40 ms) and the simulator's drift over one odometry period (14 ms)
+        assert abs(pairing.shift_ns() * 1e-9 - expected_s) < 0.1

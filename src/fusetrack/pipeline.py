@@ -46,7 +46,7 @@ from fusetrack.filters.base import CAMERA, LASER, FilterWarning
 from fusetrack.geometry.se2 import Pose2D, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.io.base import Reader
-from fusetrack.io.clocks import ClockOffset
+from fusetrack.io.clocks import ClockPairing
 from fusetrack.laser.config import MapConfig
 from fusetrack.laser.frontend import FrontEndStep, lookup_edges
 from fusetrack.messages import CameraInfo, CompressedImage, Image, LaserScan, Message
@@ -315,7 +315,7 @@ class _CameraTee(Reader):
         self.source = getattr(inner, "source", "reader")
         # the scans' and the images' header clocks against record time: a camera on another machine's clock has
         # its frames moved onto the scans' (io.clocks), else no frame would ever fall between two scans
-        self._scan_clock, self._image_clock = ClockOffset(), ClockOffset()
+        self._clocks = ClockPairing()  # the images' header clock (A) against the scans' (B)
 
     def topics(self) -> dict:
         return self._inner.topics()
@@ -342,7 +342,7 @@ class _CameraTee(Reader):
                 self._set_aside(msg, info)
                 continue
             if msg.topic == self._scan_topic:
-                self._scan_clock.add(msg.data.stamp_ns, msg.stamp_ns)
+                self._clocks.see_b(msg.data.stamp_ns, msg.stamp_ns)
             yield msg
 
     def _set_aside(self, msg: Message, info: CameraInfo | None) -> None:
@@ -350,8 +350,8 @@ class _CameraTee(Reader):
         if cam.disabled:
             return
         cam.stats["frames"] += 1
-        self._image_clock.add(msg.data.stamp_ns, msg.stamp_ns)
-        shift = self._image_clock.shift_to(self._scan_clock)
+        self._clocks.see_a(msg.data.stamp_ns, msg.stamp_ns)
+        shift = self._clocks.shift_ns()
         if shift and "clock_shift_s" not in cam.stats:
             cam.stats["clock_shift_s"] = round(shift * 1e-9, 3)
             warnings.warn(

@@ -5,6 +5,11 @@ A recorded log gives every message two times: its header stamp (the sensor drive
 machine whose clock is not synchronised runs seconds to minutes off (one of Leigh et al.'s following logs: its
 scans 130 s from their record time, ``../shared/data/README.md``). Two topics' header stamps are comparable only
 when their offsets from record time agree; otherwise one is moved onto the other's clock by the difference.
+
+The offsets are compared at the same record time (each message of one topic against the latest message of the
+other), never as two averages over different stretches of the log: a log recorded from a simulator (header stamps
+in simulated time, record times in wall time) has offsets that drift together at the simulator's real-time factor,
+and two medians over the first seconds of a 10 Hz and a 50 Hz topic would differ by that drift, not by a clock.
 """
 
 from __future__ import annotations
@@ -17,28 +22,35 @@ import numpy as np
 #: delays differ by tens of milliseconds (leg_tracker's benchmark bags: scans recorded 62-71 ms after their stamp,
 #: odometry 0-28 ms); a clock that is not synchronised by seconds or more.
 CLOCK_MISMATCH_NS = 1_000_000_000
-#: A topic's offset from record time is the median over its first this many messages [-].
+#: The two clocks' difference is the median over this many messages of the first topic [-].
 CLOCK_SAMPLES = 50
 
 
 @dataclass
-class ClockOffset:
-    """One topic's header clock against record time: the median of ``header − record`` [ns] over its first
-    :data:`CLOCK_SAMPLES` messages (then fixed: an unsynchronised clock's offset is a constant, the transport's
-    jitter is not)."""
+class ClockPairing:
+    """Topic A's header clock against topic B's: the median over A's first :data:`CLOCK_SAMPLES` messages (that
+    come after a B message) of ``(A.header − A.record) − (B.header − B.record)`` [ns], B's the latest B message
+    before it (then fixed: an unsynchronised clock's offset is a constant, the transport's jitter is not)."""
 
     samples: list[int] = field(default_factory=list)
     median_ns: int | None = None
+    _last_b: tuple[int, int] | None = None
 
-    def add(self, header_ns: int, record_ns: int) -> None:
-        if len(self.samples) < CLOCK_SAMPLES:
-            self.samples.append(int(header_ns) - int(record_ns))
-            self.median_ns = int(np.median(self.samples))
+    def see_b(self, header_ns: int, record_ns: int) -> None:
+        """A message of topic B: its header stamp and record time [ns]."""
+        self._last_b = (int(header_ns), int(record_ns))
 
-    def shift_to(self, other: ClockOffset) -> int:
-        """What to add to this topic's header stamps to put them on ``other``'s clock [ns]: 0 while either is
-        unknown or the two agree within :data:`CLOCK_MISMATCH_NS`."""
-        if self.median_ns is None or other.median_ns is None:
+    def see_a(self, header_ns: int, record_ns: int) -> None:
+        """A message of topic A: its header stamp and record time [ns]."""
+        if self._last_b is None or len(self.samples) >= CLOCK_SAMPLES:
+            return
+        b_header, b_record = self._last_b
+        self.samples.append((int(header_ns) - int(record_ns)) - (b_header - b_record))
+        self.median_ns = int(np.median(self.samples))
+
+    def shift_ns(self) -> int:
+        """What to add to A's header stamps to put them on B's clock [ns]: 0 while unknown or while the two agree
+        within :data:`CLOCK_MISMATCH_NS`."""
+        if self.median_ns is None or abs(self.median_ns) <= CLOCK_MISMATCH_NS:
             return 0
-        shift = other.median_ns - self.median_ns
-        return shift if abs(shift) > CLOCK_MISMATCH_NS else 0
+        return -self.median_ns

@@ -59,7 +59,7 @@ from fusetrack.geometry.frames import FrameTree
 from fusetrack.geometry.se2 import Pose2D, wrap_angle
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.io.base import Reader
-from fusetrack.io.clocks import ClockOffset
+from fusetrack.io.clocks import ClockPairing
 from fusetrack.laser.config import MapConfig, ScanMatchConfig
 from fusetrack.laser.legs import LegConfig, LegDetection, extract_legs
 from fusetrack.laser.mapping import DeferredMapLocaliser, LocalisationStep
@@ -526,14 +526,14 @@ class FrontEndRun:
         odom = _OdomBuffer()
         # scans waiting for the odometry at their stamp, with their record time [ns]: the wait is in log time
         pending: deque[tuple[int, LaserScan]] = deque()
-        scan_clock, odom_clock = ClockOffset(), ClockOffset()
+        clocks = ClockPairing()  # the scans' header clock (A) against the odometry's (B)
         warned_clock = False
 
         def in_odom_clock(stamp_ns: int) -> int:
             """A scan's header stamp on the odometry's header clock: the same stamp unless the two clocks differ
             (``io.clocks``), then moved by the difference."""
             nonlocal warned_clock
-            shift = scan_clock.shift_to(odom_clock)
+            shift = clocks.shift_ns()
             if not shift:
                 return stamp_ns
             if not warned_clock:
@@ -556,11 +556,11 @@ class FrontEndRun:
         for msg in self.reader.messages(topics):
             if msg.topic == scan_topic:
                 pending.append((int(msg.stamp_ns), msg.data))
-                scan_clock.add(msg.data.stamp_ns, msg.stamp_ns)
+                clocks.see_a(msg.data.stamp_ns, msg.stamp_ns)
             elif msg.topic == odom_topic:
                 data = msg.data
                 odom.add(int(data.stamp_ns), data.pose)
-                odom_clock.add(data.stamp_ns, msg.stamp_ns)
+                clocks.see_b(data.stamp_ns, msg.stamp_ns)
                 if odom_frames is None and hasattr(data, "child_frame_id"):
                     odom_frames = (data.frame_id, data.child_frame_id)
             while pending and (
@@ -609,8 +609,9 @@ def run_laser_frontend(
     Each scan waits for the first odometry at or after its header stamp and is localised with the pose
     interpolated to its stamp; if none comes within 0.5 s of log time (record time, or the log ends) the last one
     is held. When the scans' header clock and the odometry's differ (their offsets from the log's record time,
-    each the median of its first 50 messages, more than 1 s apart: a scanner stamped by another machine), the
-    scan's stamp is moved by that difference onto the odometry's clock, with one :class:`FrontEndWarning`.
+    compared scan by scan against the latest odometry message, more than 1 s apart at the median of the first 50
+    scans: a scanner stamped by another machine; ``io.clocks``), the scan's stamp is moved by that difference onto
+    the odometry's clock, with one :class:`FrontEndWarning`.
     ``laser_in_base``: the mount; None reads base_link (the odometry's child frame) → the scan's frame from
     ``/tf_static`` / ``/tf`` (edges not from ``odom`` or ``map``) at the first scan, the identity when it is not
     there (with a :class:`FrontEndWarning` if odometry is used). ``front_end``: an existing one to feed.
