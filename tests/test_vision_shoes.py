@@ -17,7 +17,14 @@ from fusetrack.vision.colour import (
     reference_from_regions,
     to_hsv,
 )
-from fusetrack.vision.shoes import ShoeConfig, _box_distance, contact_cells, detect_shoes, find_candidates
+from fusetrack.vision.shoes import (
+    EXPOSURE_LOOKS,
+    ShoeConfig,
+    _box_distance,
+    contact_cells,
+    detect_shoes,
+    find_candidates,
+)
 
 RED = (30, 30, 200)  # BGR, the simulator's target shoes
 BLUE = (200, 90, 20)  # BGR, person B's shoes
@@ -287,7 +294,8 @@ def test_an_exposure_look_finds_grey_shoes_that_a_dark_frame_puts_in_the_floors_
     0.55 of that exposure (auto-exposure on a bright floor) has floor 110, upper 66, sole 121: all in bin 1, the
     shoes are not found without exposure looks. The look at 1/0.55 brings the grey levels back (200, 120, 220 after
     rounding) and finds the uppers at their drawn boxes; a look at a gain that keeps them in one bin (1.1) finds
-    nothing; the default looks' 1.6 puts floor, upper and sole in bins 2, 1, 3 (176, 106, 194): the whole shoes."""
+    nothing; Round 8's looks' 1.6 (EXPOSURE_LOOKS, off by default) put floor, upper and sole in bins 2, 1, 3
+    (176, 106, 194): the whole shoes."""
     ref = reference_from_regions([patch((120, 120, 120), 20)[:14], patch((220, 220, 220), 20)[:6]], value=True)
     assert ref[-1, 1] == pytest.approx(0.7) and ref[-1, 3] == pytest.approx(0.3)
     inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
@@ -301,7 +309,8 @@ def test_an_exposure_look_finds_grey_shoes_that_a_dark_frame_puts_in_the_floors_
     det = detect_shoes(dark, ref, ShoeConfig(exposure_gains=(1.1, 1 / 0.55)), accept=inside)
     assert det is not None and sorted(r.bbox for r in det.regions) == uppers
     assert det.exposure_gain == pytest.approx(1 / 0.55)
-    det = detect_shoes(dark, ref, ShoeConfig(), accept=inside)
+    assert detect_shoes(dark, ref, ShoeConfig(), accept=inside) is None  # off by default
+    det = detect_shoes(dark, ref, ShoeConfig(exposure_gains=EXPOSURE_LOOKS), accept=inside)
     assert det is not None and det.exposure_gain == 1.6
     assert sorted(r.bbox for r in det.regions) == [(u0, v0, w, h + 6) for u0, v0, w, h in uppers]
 

@@ -156,7 +156,11 @@ class ShoeConfig(BaseModel):
     # precision dark 0.775 / 0.921 -> 0.855 / 0.919, light 0.742 / 0.953 -> 0.797 / 0.933 (with the local
     # background in the looks and no fill rule 0.898 / 0.912, 0.834 / 0.921); held out dark 0.711 -> 0.914,
     # light 0.415 -> 0.554. Only for references with value bins (H-S does not move with a gain). Empty: off [-].
-    exposure_gains: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = (1.6, 0.7)
+    # Off by default since the fused crossing on the merged main (docs/vision.md § Round 8, "Off by default"): on the
+    # fresh crossing seeds 26-31, fixed beforehand, the looks' pairs on the other person took the target onto him
+    # (seed 27 29 -> 137 scans on B, seed 26 no target -> 65 on B) for one dev seed won (seed 1 11 -> 0). Turn them on
+    # with EXPOSURE_LOOKS (config: shoes.exposure_gains: [1.6, 0.7]) where recall matters more than who is followed.
+    exposure_gains: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = ()
     # ... and a look's pair must match the whole reference as well as the target's own pairs found without a look
     # mostly do: its two regions' box distances (ShoeRegion.box_distance, in the look's image), area-weighted, at
     # most this. The looks run when no pair is found, often when the target is not in view, so they search hardest
@@ -164,6 +168,11 @@ class ShoeConfig(BaseModel):
     # detections without a look on the dev set (Round 8, 2924 detections: 5th / 50th / 90th / 95th percentile 0.20
     # / 0.40 / 0.52 / 0.55); the looks' pairs on the second person at D_B >= 0.3 there: 0.49-0.68. None: off [-].
     exposure_max_box_distance: float | None = Field(0.52, gt=0, le=1)
+
+
+#: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
+#: 0.6-1.8 from either end [-].
+EXPOSURE_LOOKS = (1.6, 0.7)
 
 
 @dataclass(frozen=True)
