@@ -355,9 +355,8 @@ class _CameraTee(Reader):
         if shift and "clock_shift_s" not in cam.stats:
             cam.stats["clock_shift_s"] = round(shift * 1e-9, 3)
             warnings.warn(
-                f"{self.source}: the header stamps of {cam.setup.image_topic} run {-shift * 1e-9:+.1f} s from those "
-                f"of {self._scan_topic} against the log's record time (clocks of two machines): the frames are "
-                "put on the scans' clock across that offset",
+                self._clocks.describe(self.source, cam.setup.image_topic, self._scan_topic)
+                + ": the frames are put on the scans' clock across that offset",
                 PipelineWarning,
                 stacklevel=2,
             )

@@ -54,3 +54,8 @@ class ClockPairing:
         if self.median_ns is None or abs(self.median_ns) <= CLOCK_MISMATCH_NS:
             return 0
         return -self.median_ns
+
+    def describe(self, source: str, a_topic: str, b_topic: str) -> str:
+        """The one line that says A's clock runs off B's, for a warning (call when :meth:`shift_ns` is not 0)."""
+        return (f"{source}: the header stamps of {a_topic} run {-self.shift_ns() * 1e-9:+.1f} s from those of "
+                f"{b_topic} against the log's record time (clocks of two machines)")

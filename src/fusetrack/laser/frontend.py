@@ -539,9 +539,8 @@ class FrontEndRun:
             if not warned_clock:
                 warned_clock = True
                 warnings.warn(
-                    f"{getattr(self.reader, 'source', 'reader')}: the header stamps of {scan_topic} run "
-                    f"{-shift * 1e-9:+.1f} s from those of {odom_topic} against the log's record time (clocks of "
-                    "two machines): the odometry is matched to each scan across that offset",
+                    clocks.describe(getattr(self.reader, "source", "reader"), scan_topic, str(odom_topic))
+                    + ": the odometry is matched to each scan across that offset",
                     FrontEndWarning,
                     stacklevel=3,
                 )
