@@ -246,10 +246,23 @@ def bhattacharyya_distance(p: ArrayLike, q: ArrayLike) -> float:
     b = np.asarray(q, dtype=np.float64).ravel()
     if a.shape != b.shape:
         raise input_error("histogram", f"shapes {a.shape} and {b.shape} differ")
-    sa, sb = a.sum(), b.sum()
-    if sa <= 0.0 or sb <= 0.0:
+    return distance_to_normalised(a, normalised_histogram(b))
+
+
+def normalised_histogram(q: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """A flat (n,) float64 histogram over its sum, negatives to 0; None when it sums to 0 or less (every distance
+    to it is then 1)."""
+    sb = q.sum()
+    return np.maximum(q / sb, 0.0) if sb > 0.0 else None
+
+
+def distance_to_normalised(a: NDArray[np.float64], qn: NDArray[np.float64] | None) -> float:
+    """:func:`bhattacharyya_distance` of a flat (n,) float64 histogram ``a`` to one already normalised by
+    :func:`normalised_histogram` (for many ``a`` against one reference)."""
+    sa = a.sum()
+    if qn is None or sa <= 0.0:
         return 1.0
     # np.clip(x, 0, None) is np.maximum(x, 0) and np.sum(x) is x.sum() (numpy's dispatch skipped, the same ufuncs);
     # math.sqrt of a float is the correctly rounded root, as np.sqrt's: the same numbers, a few µs less per call
-    bc = float(np.sqrt(np.maximum(a / sa, 0.0) * np.maximum(b / sb, 0.0)).sum())
+    bc = float(np.sqrt(np.maximum(a / sa, 0.0) * qn).sum())
     return math.sqrt(max(0.0, 1.0 - min(bc, 1.0)))

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fusetrack.errors import InputError
-from fusetrack.tracking.association import bhattacharyya_distance
+from fusetrack.tracking.association import bhattacharyya_distance, distance_to_normalised, normalised_histogram
 
 #: H and S bins each (m in SPEC §2); the same default as ``SyntheticConfig.colour_bins`` [-].
 DEFAULT_BINS = 8
@@ -171,8 +171,8 @@ def bhattacharyya(p: ArrayLike, q: ArrayLike) -> float:
 
 
 def bhattacharyya_to(q: ArrayLike) -> Callable[[ArrayLike], float]:
-    """``p ↦ bhattacharyya(p, q)`` for many histograms ``p`` against one ``q``: ``q`` normalised once, then the same
-    arithmetic as :func:`fusetrack.tracking.association.bhattacharyya_distance` (the same numbers, tested)."""
+    """``p ↦ bhattacharyya(p, q)`` for many histograms ``p`` against one ``q``: ``q`` normalised once, then
+    :func:`fusetrack.tracking.association.distance_to_normalised` (the same numbers, tested)."""
     b = np.asarray(q, dtype=np.float64).ravel()
     qn = normalised_reference(b)
 
@@ -180,13 +180,7 @@ def bhattacharyya_to(q: ArrayLike) -> Callable[[ArrayLike], float]:
         a = np.asarray(p, dtype=np.float64).ravel()
         if a.shape != b.shape:
             return bhattacharyya(a, b)  # its error, naming the shapes
-        sa = a.sum()
-        if qn is None or sa <= 0.0:
-            return 1.0
-        # np.clip(x, 0, None) is np.maximum(x, 0) and np.sum(x) is x.sum() (numpy's own dispatch, skipped: the
-        # same ufuncs, the same numbers); math.sqrt of a float is IEEE's correctly rounded root, as np.sqrt's
-        bc = float(np.sqrt(np.maximum(a / sa, 0.0) * qn).sum())
-        return math.sqrt(max(0.0, 1.0 - min(bc, 1.0)))
+        return distance_to_normalised(a, qn)
 
     return distance
 
@@ -194,9 +188,7 @@ def bhattacharyya_to(q: ArrayLike) -> Callable[[ArrayLike], float]:
 def normalised_reference(q: ArrayLike) -> NDArray[np.float64] | None:
     """``q`` flattened (n,) float64 as :func:`bhattacharyya_to` compares with it: over its sum, negatives to 0;
     None when it sums to 0 or less (every distance then 1)."""
-    b = np.asarray(q, dtype=np.float64).ravel()
-    sb = b.sum()
-    return np.clip(b / sb, 0.0, None) if sb > 0.0 else None
+    return normalised_histogram(np.asarray(q, dtype=np.float64).ravel())
 
 
 def reference_from_regions(

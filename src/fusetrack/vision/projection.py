@@ -17,6 +17,8 @@ any camera pose, is :func:`backproject_to_floor`. For a camera without roll they
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -103,19 +105,20 @@ def _distort(p: NDArray[np.float64], d: NDArray[np.float64]) -> NDArray[np.float
     return np.column_stack([xd, yd])
 
 
-_RADIAL: dict[bytes, tuple[float, float, float] | None] = {}
-
-
 def _radial_terms(d: NDArray[np.float64]) -> tuple[float, float, float] | None:
     """(k1, k2, k3) of a checked distortion vector with no other non-zero term (tangential, rational, prism), else
-    None; remembered by vector."""
-    key = d.tobytes()
-    if key not in _RADIAL:
-        c = np.zeros(12)
-        c[: d.size] = d
-        others = c[[2, 3, 5, 6, 7, 8, 9, 10, 11]]  # p1, p2, k4-k6, s1-s4
-        _RADIAL[key] = (float(c[0]), float(c[1]), float(c[4])) if d.size and not np.any(others) else None
-    return _RADIAL[key]
+    None; remembered for the last few vectors (a run has one calibration per camera)."""
+    return _radial_terms_of(d.tobytes())
+
+
+@functools.lru_cache(maxsize=16)
+def _radial_terms_of(key: bytes) -> tuple[float, float, float] | None:
+    """:func:`_radial_terms` of a distortion vector given as its float64 bytes."""
+    d = np.frombuffer(key, dtype=np.float64)
+    c = np.zeros(12)
+    c[: d.size] = d
+    others = c[[2, 3, 5, 6, 7, 8, 9, 10, 11]]  # p1, p2, k4-k6, s1-s4
+    return (float(c[0]), float(c[1]), float(c[4])) if d.size and not np.any(others) else None
 
 
 def project_points(points_cam: ArrayLike, K: ArrayLike, dist: ArrayLike | None = None) -> NDArray[np.float64]:
@@ -155,19 +158,23 @@ def project_checked(p: NDArray[np.float64], k: NDArray[np.float64], d: NDArray[n
                 out[:, 0] = k[0, 0] * (x * f) + k[0, 1] * yd + k[0, 2]
                 out[:, 1] = k[1, 1] * yd + k[1, 2]
                 return out
-        xy = _distort(p[:, :2] / p[:, 2:3], d)
         out = np.empty((p.shape[0], 2))
-        out[:, 0] = k[0, 0] * xy[:, 0] + k[0, 1] * xy[:, 1] + k[0, 2]
-        out[:, 1] = k[1, 1] * xy[:, 1] + k[1, 2]
+        _to_pixels(_distort(p[:, :2] / p[:, 2:3], d), k, out)
         return out
     out = np.full((p.shape[0], 2), np.nan)
     if not np.any(ahead):
         return out
     q = p[ahead]
-    xy = _distort(q[:, :2] / q[:, 2:3], d)
-    out[ahead, 0] = k[0, 0] * xy[:, 0] + k[0, 1] * xy[:, 1] + k[0, 2]
-    out[ahead, 1] = k[1, 1] * xy[:, 1] + k[1, 2]
+    pixels = np.empty((q.shape[0], 2))
+    _to_pixels(_distort(q[:, :2] / q[:, 2:3], d), k, pixels)
+    out[ahead] = pixels
     return out
+
+
+def _to_pixels(xy: NDArray[np.float64], k: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """Distorted normalised points (N, 2) through the intrinsic matrix ``k`` into ``out`` (N, 2) [px]."""
+    out[:, 0] = k[0, 0] * xy[:, 0] + k[0, 1] * xy[:, 1] + k[0, 2]
+    out[:, 1] = k[1, 1] * xy[:, 1] + k[1, 2]
 
 
 def undistort_pixels(pixels: ArrayLike, K: ArrayLike, dist: ArrayLike | None = None) -> NDArray[np.float64]:
