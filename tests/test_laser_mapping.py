@@ -223,6 +223,67 @@ def test_carmen_intel_localisation_against_gmapping(shared_data):
     assert np.mean(t < 0.1) > 0.95
 
 
+def test_a_stale_odometry_reading_is_not_counted_twice(run):
+    """Odometry that stops coming while the scans go on: its reading at scan 149 repeated bit for bit over scans
+    150-159 (1 s), then fresh again. The matcher tracks the robot through the stale stretch (the repeats give no
+    motion); the first fresh reading holds all the motion since scan 149, so the guess is the pose at scan 149
+    moved by the odometry from 149 to 160 (closed form), not the pose at 159 moved by it (the stretch's 0.24 m
+    counted twice)."""
+    stale = range(150, 160)
+    loc = LaserLocaliser()
+    steps = [loc.update(scan, Pose2D(*run.odom[149 if k in stale else k])) for k, scan in enumerate(run.scans)]
+    est = loc.trajectory()
+    expected = Pose2D(*est[149]) @ Pose2D(*run.odom[149]).between(Pose2D(*run.odom[160]))
+    assert steps[160].guess.as_array() == pytest.approx(expected.as_array(), abs=1e-12)
+    stretch = float(np.hypot(*(run.truth[159, :2] - run.truth[149, :2])))
+    assert stretch > 0.2  # the robot drives through it: a double count would be this far off
+    assert float(np.hypot(*(steps[160].guess.as_array()[:2] - run.truth[160, :2]))) < 0.01
+    assert all(s.used == "match" for s in steps[150:161])
+
+
+@pytest.mark.slow
+def test_carmen_mit_csail_stale_odometry_against_gmapping(shared_data):
+    """The raw MIT CSAIL log (1988 scans, 424 s), localised with its own odometry, against GMapping's corrected
+    poses of the 406 scans it kept (joined by identical ranges: the corrected log's stamps are printed to 10 s).
+    The log's odometry goes stale 9 times (readings repeated bit for bit while the robot turns, then one jump
+    holding the stretch's motion); counted twice, the jumps turned the map by 43° and 71° (heading 133° off
+    GMapping's at worst). Measured with the stale readings handled: the heading at most 14.5° off (a 20° lag over
+    4 scans at 1729-1741 that the matcher takes back), relative rotation over 50 kept scans a median 1.6°."""
+    from fusetrack.io import open_reader
+
+    loc = LaserLocaliser()
+    ranges, odometry = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with open_reader(shared_data / "carmen" / "mit-csail.clf") as reader:
+            scan = None
+            for m in reader.messages(["/scan", "/carmen/robot_pose"]):
+                if m.topic == "/scan":
+                    scan = m.data
+                else:  # follows its scan
+                    loc.update(scan, m.data.pose)
+                    ranges.append(np.asarray(scan.ranges).tobytes())
+                    odometry.append(m.data.pose.as_array())
+        reference = {}
+        with open_reader(shared_data / "carmen" / "csail-corrected.log.gz") as reader:
+            scan_key = None
+            for m in reader.messages(["/scan", "/carmen/laser_pose"]):
+                if m.topic == "/scan":
+                    scan_key = np.asarray(m.data.ranges).tobytes()
+                elif scan_key is not None:
+                    reference[scan_key] = m.data.pose.as_array()
+    repeated = np.all(np.diff(np.array(odometry), axis=0) == 0.0, axis=1)
+    assert int(np.sum(repeated[1:] & ~repeated[:-1])) >= 5  # the log's stale stretches (each then fresh again)
+    kept = [i for i, key in enumerate(ranges) if key in reference]
+    assert len(kept) == 406
+    ref = in_first_frame(np.array([reference[ranges[i]] for i in kept]))
+    est = in_first_frame(loc.trajectory()[kept])
+    heading_error = np.degrees(np.unwrap(est[:, 2]) - np.unwrap(ref[:, 2]))
+    assert np.max(np.abs(heading_error)) < 20.0
+    _, rotation = relative_errors(est, ref, 50)
+    assert np.degrees(np.median(rotation)) < 2.5
+
+
 def test_without_odometry_the_guess_decays_to_standing_still(run):
     """30 blank scans (3 s) in the middle of a run without odometry: the guess repeats the last trusted
     velocity, decaying linearly to zero over ``guess_decay_s`` = T = 0.5 s: at the j-th blank scan it moves

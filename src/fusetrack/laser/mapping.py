@@ -174,6 +174,10 @@ class LaserLocaliser:
         self._base_in_laser = self.laser_in_base.inverse()
         self._keyframe: _Keyframe | None = None
         self._last_odom: Pose2D | None = None
+        # (laser in W, odometry) at the last scan whose odometry reading changed: a reading repeated bit for bit
+        # is a stale one (no newer odometry), and the motion in the next changed reading counts from there
+        self._odom_anchor: tuple[Pose2D, Pose2D] | None = None
+        self._anchor_odom_pending: Pose2D | None = None
         self._poses: list[tuple[float, float, float]] = []
         self._stamps: list[int] = []
         self._used: list[str] = []
@@ -243,11 +247,12 @@ class LaserLocaliser:
                     f"{static_mask.dtype} {static_mask.shape}"
                 )
         stamp = int(scan.stamp_ns)
-        guess_motion = self._motion_guess(stamp, odom_pose)
+        guess = self._guess(stamp, odom_pose)
+        changed = odom_pose is not None and (self._last_odom is None or odom_pose != self._last_odom)
+        self._anchor_odom_pending = odom_pose if changed else None
         if odom_pose is not None:
             self._last_odom = odom_pose
         usable = self._usable_count(scan)
-        guess = self.pose @ guess_motion
         if self._keyframe is None:
             # The first *usable* scan defines W; scans before it (an all-zero first scan) wait at the guess.
             if usable < self.config.min_points_floor:
@@ -421,6 +426,20 @@ class LaserLocaliser:
             self._unlocalised_since = None
         self._guess_run = 0
 
+    def _guess(self, stamp_ns: int, odom_pose: Pose2D | None) -> Pose2D:
+        """The laser's pose in W expected at this scan: the last pose moved by :meth:`_motion_guess`; but when
+        odometry is given and its reading changed after being repeated bit for bit (stale: the odometry stopped
+        coming while the scans went on), the pose at the last scan whose reading changed moved by the odometry
+        since then. Why: the repeated readings gave no motion, the scan matcher tracked the robot through them,
+        and the changed reading holds all the motion of the stale stretch; added to the matched pose it counts
+        that motion twice (the raw MIT CSAIL log: 9 stale stretches, one guess 70° off after 4 stale scans)."""
+        anchor = self._odom_anchor
+        if (self.config.use_odometry and odom_pose is not None and anchor is not None
+                and self._last_odom is not None and odom_pose != self._last_odom):
+            anchor_pose, anchor_odom = anchor  # the previous scan's pose and reading, unless it was stale
+            return anchor_pose @ (self._base_in_laser @ anchor_odom.between(odom_pose) @ self.laser_in_base)
+        return self.pose @ self._motion_guess(stamp_ns, odom_pose)
+
     def _motion_guess(self, stamp_ns: int, odom_pose: Pose2D | None) -> Pose2D:
         """The laser's motion since the last scan: from odometry when given; else the last trusted velocity,
         decaying linearly to zero ``guess_decay_s`` after the last trusted scan (no blind extrapolation)."""
@@ -436,6 +455,9 @@ class LaserLocaliser:
         return Pose2D(vx * dt * decay, vy * dt * decay, w * dt * decay)
 
     def _record(self, stamp_ns: int, pose: Pose2D, used: str, reason: str = "") -> None:
+        if self._anchor_odom_pending is not None:
+            self._odom_anchor = (pose, self._anchor_odom_pending)
+            self._anchor_odom_pending = None
         self._poses.append((pose.x, pose.y, pose.theta))
         self._stamps.append(int(stamp_ns))
         self._used.append(used)
