@@ -115,15 +115,20 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
 
 def _cmd_map(args: argparse.Namespace) -> int:
+    from fusetrack.config import default_config
     from fusetrack.map_log import map_log
 
+    config = _stage_config(args)
+    if args.no_loop_closure:
+        config = config or default_config("paper")
+        config = config.model_copy(update={"loop_closure": config.loop_closure.model_copy(update={"enabled": False})})
     summary = map_log(
         args.path,
         Path(args.out),
         scan_topic=args.scan_topic,
         odom_topic=None if args.odom_topic == "none" else args.odom_topic,
         map_config=_map_config(args),
-        config=_stage_config(args),
+        config=config,
         force=args.force,
         progress=_progress(args),
     )
@@ -133,7 +138,8 @@ def _cmd_map(args: argparse.Namespace) -> int:
         loc = summary["localisation"]
         print(
             f"{Path(args.path).name}: {summary['scans']} scans, {loc['matched']} matched, {loc['recovered']} "
-            f"recovered, {loc['guessed']} guessed; path {summary['path_length_m']:.1f} m; map "
+            f"recovered, {loc['guessed']} guessed; {summary['loop_closure'].get('loops', 0)} loops closed; "
+            f"path {summary['path_length_m']:.1f} m; map "
             f"{summary['map_points']} points; {summary['elapsed_s']:.1f} s ({summary['x_real_time']}x real time); "
             f"outputs in {args.out}"
         )
@@ -558,6 +564,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-turn-rate", type=float, default=180.0, help="the platform's top turn rate [deg/s] (default: 180)"
     )
     p.add_argument("--detector", default="paper", help=argparse.SUPPRESS)
+    p.add_argument("--no-loop-closure", action="store_true",
+                   help="write the scan-matching chain as it is, without closing loops after the log")
     _add_run_options(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_cmd_map)

@@ -7,6 +7,7 @@ section         class                                         paper
 =============== ============================================= ==========================
 scan_matching   :class:`fusetrack.laser.config.ScanMatchConfig` SPEC §1.2 (PMICP)
 map             :class:`fusetrack.laser.config.MapConfig`       SPEC §1.2 (map, fail-safe)
+loop_closure    :class:`fusetrack.laser.config.LoopClosureConfig` — (``fusetrack map``'s pose graph)
 motion          :class:`fusetrack.laser.motion.MotionConfig`    SPEC §1.1
 legs            :class:`fusetrack.laser.legs.LegConfig`         SPEC §1.3
 detector        :class:`fusetrack.laser.classifier.DetectorConfig` — (learned detector)
@@ -38,7 +39,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from fusetrack.errors import InputError
 from fusetrack.filters.config import FilterConfig
 from fusetrack.laser.classifier import DetectorConfig
-from fusetrack.laser.config import MapConfig, ScanMatchConfig
+from fusetrack.laser.config import LoopClosureConfig, MapConfig, ScanMatchConfig
 from fusetrack.laser.legs import LegConfig
 from fusetrack.laser.motion import MotionConfig
 from fusetrack.tracking.tracker import TrackerConfig
@@ -48,6 +49,7 @@ from fusetrack.vision.frontend import VisionConfig
 SECTION_SPEC = {
     "scan_matching": "SPEC §1.2: PMICP scan matching (the paper's [23])",
     "map": "SPEC §1.2: localisation and the static map; the fail-safe limits are fusetrack's (docs/tracking_real.md)",
+    "loop_closure": "not in the paper: fusetrack map's keyframe pose graph, closed on revisits (docs/scan_matching.md)",
     "motion": "SPEC §1.1: 3-scan free-space motion detection",
     "legs": "SPEC §1.3: leg extraction, the paper's thresholds",
     "detector": "not in the paper: the learned leg classifier (--detector learned, docs/detector.md)",
@@ -64,6 +66,7 @@ class FusetrackConfig(BaseModel):
 
     scan_matching: ScanMatchConfig = ScanMatchConfig()
     map: MapConfig = MapConfig()
+    loop_closure: LoopClosureConfig = LoopClosureConfig()
     motion: MotionConfig = MotionConfig()
     legs: LegConfig = LegConfig()
     detector: DetectorConfig = DetectorConfig()

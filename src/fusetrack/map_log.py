@@ -5,8 +5,10 @@ runs over the log's scans with the paper's cheap geometric detector, only so tha
 map. Written into ``out_dir`` (the folder rule of :func:`fusetrack.outputs.prepare_output_folder`):
 ``trajectory.tum`` (one line per localised scan, for ``evo``), ``trajectory.csv``, ``map.pgm`` + ``map.yaml``
 (a ROS map_server occupancy grid), ``map.csv``, ``map.png``, ``summary.json`` (scans, localisation health,
-path length, map size, speed, ``interrupted``) and ``config.yaml``. SIGINT or SIGTERM stops cleanly: the
-outputs hold the scans done so far.
+loop closure, path length, map size, speed, ``interrupted``) and ``config.yaml``. After the log, the keyframes'
+loops are closed (:mod:`fusetrack.laser.loop_closure`, ``config.loop_closure``; not after an interruption): the
+trajectory is the corrected one and the map is rebuilt from the keyframes' scans at their corrected poses.
+SIGINT or SIGTERM stops cleanly: the outputs hold the scans done so far.
 """
 
 from __future__ import annotations
@@ -21,7 +23,9 @@ import numpy as np
 from fusetrack._signals import sigterm_as_interrupt
 from fusetrack.config import FusetrackConfig, default_config, write_config
 from fusetrack.errors import InputError
+from fusetrack.geometry.se2 import Pose2D
 from fusetrack.laser.config import MapConfig
+from fusetrack.laser.loop_closure import KeyframeLog, close_loops
 from fusetrack.outputs import plot_map, prepare_output_folder, progress_bar
 
 
@@ -52,6 +56,7 @@ def map_log(
     root = config or default_config("paper")
     map_config = map_config or root.map
     stats: dict = {"skipped_scans": 0}
+    keyframes = KeyframeLog()
     n_scans = 0
     first_ns = last_ns = None
     interrupted = None
@@ -68,6 +73,9 @@ def map_log(
             with sigterm_as_interrupt():
                 for step in run:
                     n_scans += 1
+                    loc_step = step.localisation
+                    keyframes.add(step.scan, loc_step.pose, loc_step.used, loc_step.keyframe,
+                                  ~step.moving_mask if step.motion_known else None)
                     first_ns = step.stamp_ns if first_ns is None else first_ns
                     last_ns = step.stamp_ns
                     if bar is not None:
@@ -83,6 +91,17 @@ def map_log(
     if front_end is None or n_scans == 0:
         raise InputError(f"{path}: fewer than two usable scans on {scan_topic}; nothing to map")
     loc = front_end.localiser
+    loops = None
+    if root.loop_closure.enabled and interrupted is None:
+        loops = close_loops(keyframes, root.loop_closure, root.scan_matching)
+        if loops.loops:
+            # the localiser's last scan has no front-end step yet (one scan of lag): it moves with the last keyframe
+            poses = loc.trajectory()
+            last = Pose2D(*loops.keyframe_poses[-1]) @ Pose2D(*keyframes.poses[-1]).inverse()
+            trailing = [(last @ Pose2D(*p)).as_array() for p in poses[len(loops.scan_poses):]]
+            loc.apply_correction(np.vstack([loops.scan_poses, *trailing]),
+                                 zip(keyframes.scans, keyframes.masks, (Pose2D(*p) for p in loops.keyframe_poses),
+                                     strict=True))
     loc.save_trajectory_tum(out / "trajectory.tum")
     loc.save_trajectory_csv(out / "trajectory.csv")
     loc.save_occupancy_grid(out / "map.pgm", out / "map.yaml")
@@ -102,6 +121,7 @@ def map_log(
         "path_length_m": round(float(np.sum(np.hypot(*np.diff(traj[:, :2], axis=0).T))) if len(traj) > 1 else 0.0, 3),
         "map_points": int(len(loc.map_points())),
         "localisation": health,
+        "loop_closure": loops.summary() if loops is not None else {"enabled": False},
         "elapsed_s": round(elapsed, 3),
         "x_real_time": round(log_s / elapsed, 1) if elapsed > 0 else None,
         "interrupted": interrupted is not None,

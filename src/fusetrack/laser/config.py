@@ -157,3 +157,44 @@ class MapConfig(BaseModel):
     #: GMapping kept) is not unreliable for one failed match.
     reliable_fraction: float = Field(default=0.8, ge=0.0, le=1.0)
     unreliable_gap_scans: int = Field(default=20, ge=1)
+
+
+class LoopClosureConfig(BaseModel):
+    """Settings of :func:`fusetrack.laser.loop_closure.close_loops` (``fusetrack map``: the keyframes as a pose
+    graph, closed where the robot came back; not in the paper, whose map is the ICP chain of SPEC §1.2)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    #: ``fusetrack map`` closes loops after the log (``--no-loop-closure`` turns it off).
+    enabled: bool = True
+    #: Two keyframes may close a loop only this much path apart [m]: nearer, the chain itself relates them.
+    min_separation_m: float = Field(default=8.0, gt=0.0)
+    #: A loop candidate lies within this [m] plus ``drift_fraction`` × the path between the two keyframes [-] (the
+    #: drift the chain can have gathered; the Intel lab's chain: 1.5 m over ~200 m), at most
+    #: ``max_search_radius_m`` [m].
+    search_radius_m: float = Field(default=1.0, gt=0.0)
+    drift_fraction: float = Field(default=0.03, ge=0.0)
+    max_search_radius_m: float = Field(default=4.0, gt=0.0)
+    #: Loops are looked for from every k-th keyframe [-], nearest candidates first, at most this many each [-].
+    every_keyframes: int = Field(default=2, ge=1)
+    candidates_per_keyframe: int = Field(default=3, ge=1)
+    #: The loop match's orientation search [deg] and coarse gate [m]: the chain's relative pose can be this far off.
+    search_window_deg: float = Field(default=20.0, gt=0.0)
+    max_error_m: float = Field(default=1.0, gt=0.0)
+    #: A loop is a converged match overlapping this fraction of the later scan's points [-] with an RMS residual
+    #: at most this [m] (the keyframe matches of the CARMEN logs: 1-3 cm).
+    min_overlap: float = Field(default=0.6, ge=0.0, le=1.0)
+    max_residual_m: float = Field(default=0.05, gt=0.0)
+    #: σ of a keyframe-to-keyframe edge after trusted matches [m, deg]: the consecutive matches' median
+    #: difference from GMapping's poses on the CARMEN logs (2.2 cm, 0.3°; docs/scan_matching.md), rounded up;
+    #: through a guessed scan [m, deg]: a guess is odometry or a decaying velocity.
+    chain_sigma_m: float = Field(default=0.02, gt=0.0)
+    chain_sigma_deg: float = Field(default=0.5, gt=0.0)
+    guess_sigma_m: float = Field(default=0.3, gt=0.0)
+    guess_sigma_deg: float = Field(default=10.0, gt=0.0)
+    #: σ of a loop edge [m, deg]: a match across a revisit sees the place from elsewhere (other occlusions).
+    loop_sigma_m: float = Field(default=0.05, gt=0.0)
+    loop_sigma_deg: float = Field(default=1.0, gt=0.0)
+    #: The Cauchy kernel's c² on loop edges, in χ² units [-]: a loop 3σ off the rest of the graph keeps half its
+    #: weight, a false one far off next to none.
+    kernel_chi2: float = Field(default=9.0, gt=0.0)

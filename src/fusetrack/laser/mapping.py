@@ -544,6 +544,27 @@ class LaserLocaliser:
         """Points averaged into each map cell (M,), in the order of :meth:`map_points`."""
         return self._counts[: self._n_cells].copy()
 
+    def apply_correction(
+        self,
+        poses: NDArray[np.float64],
+        map_scans: Iterable[tuple[LaserScan, NDArray[np.bool_] | None, Pose2D]],
+    ) -> None:
+        """Replace the trajectory by ``poses`` (K, 3) [m, m, rad] in W, one per scan given (a loop closure's
+        correction, :mod:`fusetrack.laser.loop_closure`), and the map by the points of ``map_scans``
+        (scan, static mask (N,) bool or None, laser pose in W); the exports then write them. Raises
+        :class:`InputError` for a pose count that is not the scan count."""
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        if len(p) != len(self._poses):
+            raise InputError(f"localiser: {len(p)} corrected poses for {len(self._poses)} scans")
+        self._poses = [(float(x), float(y), float(t)) for x, y, t in p]
+        self._n_cells = 0
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._key_rows = np.zeros(0, dtype=np.int64)
+        self._sums[:] = 0.0
+        self._counts[:] = 0
+        for scan, mask, pose in map_scans:
+            LaserLocaliser._insert(self, scan, mask, pose)  # the map itself, past any deferral
+
     # ------------------------------------------------------------------------------------------------ export
     def save_map_csv(self, path: str | Path) -> Path:
         """Write the map as CSV ``x_m,y_m,n_points`` (W frame); returns the path."""
