@@ -166,3 +166,35 @@ def test_loop_closure_of_the_intel_lab_against_gmapping(shared_data, tmp_path):
     assert len(chain) == len(loops) == len(reference)
     assert _aligned_ate(chain, reference) > 1.0  # the drift that loop closure is for
     assert _aligned_ate(loops, reference) < 0.3
+
+
+@pytest.mark.slow
+def test_loop_closure_on_the_simulator_against_its_truth():
+    """Four minutes of the simulated two-rooms run (seed 0, 45 m of path through the two rooms, again and again):
+    the keyframes' loops closed, every scan's pose against the simulator's true laser pose. Measured: ATE 2.17 cm
+    for the chain, 0.80 cm closed, with 53 loops and none down-weighted (no false loop in a world with walls and
+    clutter only)."""
+    from fusetrack.config import default_config
+    from fusetrack.laser.frontend import run_laser_frontend
+    from fusetrack.laser.loop_closure import KeyframeLog, close_loops
+    from fusetrack.laser.mapping import ate_rmse
+    from fusetrack.sim.reader import SimulationReader
+    from fusetrack.sim.truth import simulate_truth
+
+    duration = 240.0
+    reader = SimulationReader("two-rooms", seed=0, duration_s=duration, with_camera=False)
+    root = default_config("paper")
+    log, stamps = KeyframeLog(), []
+    for step in run_laser_frontend(reader, "/scan", "/odom", scan_config=root.scan_matching, map_config=root.map,
+                                   motion_config=root.motion, leg_config=root.legs, detector="paper"):
+        loc = step.localisation
+        log.add(step.scan, loc.pose, loc.used, loc.keyframe, ~step.moving_mask if step.motion_known else None)
+        stamps.append(step.stamp_ns)
+    result = close_loops(log, root.loop_closure, root.scan_matching)
+    truth = simulate_truth("two-rooms", 0, duration, 1.0 / reader.config.laser.rate_hz)
+    true_poses = in_first_frame(truth.laser_pose[np.searchsorted(truth.stamps_ns, stamps)])
+    chain = ate_rmse(in_first_frame(np.array(log.scan_poses)), true_poses)
+    closed = ate_rmse(in_first_frame(result.scan_poses), true_poses)
+    assert result.loops >= 20 and result.loops_down_weighted == 0 and result.converged
+    assert closed < 0.6 * chain
+    assert closed < 0.012
