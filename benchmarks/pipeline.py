@@ -13,10 +13,10 @@ Run ``python benchmarks/pipeline.py`` (``--json`` for one JSON object, ``--quick
   (``CompressedImage.decode``), the vision front end, the tracker's camera steps, and the rest (reading the log).
 * **tracker / filter** (issue 8: at most 3×): the median tracker step at a camera frame (given model) over one FPF
   step at N = 100 (predict, update with a real frame's colour evidence, estimate) timed alone. A second, separate
-  given-model run also times the tracks' filters inside each tracker step (``predict``, ``update``, ``estimate``
-  of every track's filter): the step minus that is the tracker's own time. That line exists because the ratio
-  divides by one filter step, while a camera step must also estimate every active track before the update (the
-  association's predicted measurement) and predict and estimate the other tracks.
+  given-model run also times the tracks' filters inside each tracker step (``predict``, ``update``, ``estimate``,
+  ``gating_moments`` of every track's filter): the step minus that is the tracker's own time. That line exists
+  because the ratio divides by one filter step, while a camera step must also take every active track's position
+  moments before the update (the association's predicted measurement) and predict and estimate the other tracks.
 * **memory**: peak RSS ≤ 500 MB on a one-hour simulated log. The simulator streams a laser-only two-rooms run
   (the simulator's own memory is in the figure too) through the pipeline with every streamed output written
   (``tracks.csv``, ``tracks.mcap``); the resident set is read from ``/proc/self/status`` every simulated
@@ -68,8 +68,9 @@ def _vision_timer(time_filters: bool = False) -> tuple[dict, object]:
     """Wrap VisionFrontEnd.frame, push and colour_evidence, Tracker.step, LaserFrontEnd.push and
     CompressedImage.decode, to add their wall time into the returned dict (the tracker's camera steps apart:
     their count and each one's time; its laser steps summed). With ``time_filters``, also the particle filters'
-    predict, update and estimate: their wall time and calls inside each camera step (``camera_steps_filters_s``,
-    ``camera_steps_filter_calls``) and inside the laser steps (``laser_steps_filters_s``, summed)."""
+    predict, update, estimate and gating_moments: their wall time and calls inside each camera step
+    (``camera_steps_filters_s``, ``camera_steps_filter_calls``) and inside the laser steps
+    (``laser_steps_filters_s``, summed)."""
     from fusetrack.filters.base import CAMERA
     from fusetrack.filters.particle import ParticleFilter
     from fusetrack.laser.frontend import LaserFrontEnd
@@ -83,7 +84,9 @@ def _vision_timer(time_filters: bool = False) -> tuple[dict, object]:
                    "camera_filter_calls_s": {}}
     # the filters' time and calls in the tracker step under way, in all and each call's by method
     in_step: dict = {"filters_s": 0.0, "calls": 0, "by_method": {}}
-    filter_methods = {name: getattr(ParticleFilter, name) for name in ("predict", "update", "estimate")}
+    # gating_moments: the gate's position moments (session 10); an older code without it is timed without it
+    filter_methods = {name: getattr(ParticleFilter, name)
+                      for name in ("predict", "update", "estimate", "gating_moments") if hasattr(ParticleFilter, name)}
     cls = frontend.VisionFrontEnd
     original = {name: getattr(cls, name) for name in ("frame", "push", "colour_evidence")}
     step, push, decode = Tracker.step, LaserFrontEnd.push, CompressedImage.decode

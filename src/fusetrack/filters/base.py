@@ -85,6 +85,16 @@ class PersonFilter(ABC):
     def estimate(self) -> Estimate:
         """The current estimate with its covariance."""
 
+    def gating_moments(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """What an association's gate needs of the current estimate: the position mean (2,) [m] and its covariance
+        (2, 2) [m²] in the tracking (world) frame, equal to the bit to :meth:`estimate`'s ``mean[:2]`` and
+        ``covariance[:2, :2]``. Read-only views (copy them to keep them).
+
+        This default takes them from :meth:`estimate`; a filter whose full estimate costs more than its position
+        block (a particle filter's speed and heading moments) computes the block alone."""
+        est = self.estimate()
+        return est.mean[:2], est.covariance[:2, :2]
+
     # --- shared bookkeeping of the recursive filters (stamp, per-step notes, sensors used) ----------------
     #: Float round-off [s] allowed on ``max_gap_s``: 20 accumulated 0.1 s steps are 2.0000000000000004 s.
     GAP_TOLERANCE_S = 1e-6

@@ -24,7 +24,10 @@ and normalised with log-sum-exp.
 **Time.** :meth:`predict` only accumulates the time to propagate; the move happens in
 :meth:`update`, because the optimal proposal needs Z. Accumulating is exact for the deterministic
 part (f over a then b equals f over a + b) and for Σ_P(dt) = Q·dt. :meth:`estimate` between the two
-reports the predicted moments (particles pushed through f, plus Σ_P) without drawing anything.
+reports the predicted moments (particles pushed through f, plus Σ_P) without drawing anything; it is computed
+once per state (kept until the next predict, update, resampling or initialisation), and
+:meth:`ParticleFilter.gating_moments` gives its position block alone (what a tracker's gate needs before the
+update), to the bit, at a fraction of its cost.
 An update with no measurements (and no colour) changes nothing; an update at the same stamp as the
 last one (dt = 0, e.g. the camera after the laser) reweights the particles in place, the exact
 Bayes update of a state that did not move.
@@ -315,8 +318,23 @@ class ParticleFilter(PersonFilter):
         self._gate_d2 = -2.0 * math.log(1.0 - config.recovery_gate_probability)  # χ²(2 dof) quantile
         self._spread_floor = _MIN_SPREAD  # [m] the diversity step's σ floor: the last proposal spread
         self._kern = _kernels()
+        # the report of the current state, kept until predict / update / resample / initialize change it
+        # (_invalidate): a tracker asks for a track's position moments before its update (the gate) and for the
+        # full estimate after it, some tracks several times a step. Each holds the particles array it was taken
+        # of, as a guard against a caller who assigns :attr:`particles` directly.
+        # (particles, moved positions' cloud (N, 4), weights (N,), dt [s]) of :meth:`_cloud`
+        self._cloud_memo: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float] | None = None
+        # (particles, mean (2,), covariance (2, 2)) of :meth:`gating_moments`
+        self._gating_memo: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._estimate_memo: tuple[NDArray[np.float64], Estimate] | None = None  # (particles, estimate())
 
     # --- bookkeeping --------------------------------------------------------------------------------------
+    def _invalidate(self) -> None:
+        """Forget the kept report (:meth:`estimate`, :meth:`gating_moments`): the state is about to change."""
+        self._cloud_memo = None
+        self._gating_memo = None
+        self._estimate_memo = None
+
     def _buffer(self, pool: list[NDArray[np.float64]], width: int) -> NDArray[np.float64]:
         """A work array (N, width) from ``pool`` that is neither :attr:`particles` nor holds the (v′, φ′) of the
         Rao-Blackwellised report (``_vphi`` or the array it is a view of); a new one only when all are busy."""
@@ -343,6 +361,7 @@ class ParticleFilter(PersonFilter):
     # --- interface ----------------------------------------------------------------------------------------
     def initialize(self, mean: NDArray[np.float64], covariance: NDArray[np.float64], stamp_ns: int) -> None:
         m, c, notes = check_initial(mean, covariance, self.name)
+        self._invalidate()
         self._notes = []
         for note in notes:
             self._warn(note)
@@ -366,6 +385,7 @@ class ParticleFilter(PersonFilter):
         dt = self._advance_clock(stamp_ns)
         if dt == 0.0:
             return
+        self._invalidate()
         before = self._pending
         self._pending += dt
         if before <= self.config.max_gap_s + self.GAP_TOLERANCE_S < self._pending:
@@ -384,6 +404,7 @@ class ParticleFilter(PersonFilter):
     ) -> None:
         if self._stamp is None:
             self._require_init("update")
+        self._invalidate()  # even an update that fuses nothing may add notes (a measurement rejected)
         prep = models.prepare_measurements(measurements, self.config, self.sensors)
         for note in prep.warnings:
             self._warn(note)
@@ -507,6 +528,7 @@ class ParticleFilter(PersonFilter):
         keeps its own speed and heading, moved over ``dt`` [s] with the motion prior; without, the weights
         only are reset. Weights become uniform; a warning says which.
         """
+        self._invalidate()
         X = self.particles
         if len(prep) > 0:
             j = 0
@@ -546,6 +568,7 @@ class ParticleFilter(PersonFilter):
         multinomial from :func:`~fusetrack.filters.resampling.resample`. The draws, in order: the
         resampling uniforms, then the diversity step's (N, 2) uniforms — as ``rng.uniform`` would take them.
         """
+        self._invalidate()
         scheme = self.config.resampling
         if self._vphi_idx is not None:  # a second resampling before the next move: it overwrites the indices
             self._vphi_rows()
@@ -597,16 +620,68 @@ class ParticleFilter(PersonFilter):
         self._w.fill(1.0 / self.n)
         self.n_resampled += 1
 
-    def estimate(self) -> Estimate:
-        self._require_init("estimate")
+    def _cloud(self) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        """The cloud the report is taken of: the particles (N, 4) moved by the motion's deterministic part over the
+        time predicted but not yet propagated (dt [s], capped at ``max_gap_s``; the particles themselves when dt =
+        0), their normalised weights (N,) and dt; computed once per state (:meth:`gating_moments` and
+        :meth:`estimate` share it)."""
+        memo = self._cloud_memo
+        if memo is not None and memo[0] is self.particles:
+            return memo[1], memo[2], memo[3]
         w = np.exp(self.log_weights)
         X = self.particles
         dt = min(self._pending, self.config.max_gap_s)
         if dt > 0.0:
             X = models.motion(X, dt)
+        self._cloud_memo = (self.particles, X, w, dt)
+        return X, w, dt
+
+    def gating_moments(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The position mean (2,) [m] and covariance (2, 2) [m²] of :meth:`estimate`, to the bit, without its speed
+        and heading moments (the Rao-Blackwellised speed, the heading's Newton steps: most of its cost); read-only,
+        kept until the state changes.
+
+        The same operations on the same numbers as :func:`velocity_moments`' position block: the mean by the same
+        product ``w @ X[:, :2]``; the covariance by the same (4, N) × (N, 4) BLAS product of the deviations laid
+        out as the estimate's, whose speed and heading columns (about 0 here, unwrapped) do not enter the position
+        block; a (2, N) × (N, 2) product would be summed in another order by some BLAS kernels (OpenBLAS's SSE ones
+        here: the last bit on most clouds). Then the same symmetrisation and Σ_P(dt). A non-finite result is the
+        estimate's own block (its fallback to the last finite estimate, and its warning)."""
+        self._require_init("gating_moments")
+        if self._estimate_memo is not None and self._estimate_memo[0] is self.particles:
+            est = self._estimate_memo[1]
+            return est.mean[:2], est.covariance[:2, :2]
+        memo = self._gating_memo
+        if memo is not None and memo[0] is self.particles:
+            return memo[1], memo[2]
+        X, w, dt = self._cloud()
+        mean = w @ X[:, :2]
+        centre = np.zeros(4)
+        centre[:2] = mean
+        d = X - centre
+        cov = (d * w[:, None]).T @ d
+        cov = 0.5 * (cov + cov.T)
+        if dt > 0.0:  # Σ_P(dt): _q2 · dt is config.process_variances(dt), q² · dt, the same numbers
+            cov = cov + np.diag(self._q2 * dt)
+        # finite here (the speed and heading columns too: they are the particles' own) → the estimate is finite
+        if not (math.isfinite(mean[0]) and math.isfinite(mean[1]) and np.isfinite(cov).all()):
+            est = self.estimate()
+            return est.mean[:2], est.covariance[:2, :2]
+        block = cov[:2, :2]
+        self._gating_memo = (self.particles, mean, block)
+        return mean, block
+
+    def estimate(self) -> Estimate:
+        """The current estimate (:func:`velocity_moments` of the cloud predicted to the last stamp), computed once
+        per state: a second call before the next predict / update returns the same :class:`Estimate`."""
+        self._require_init("estimate")
+        memo = self._estimate_memo
+        if memo is not None and memo[0] is self.particles:
+            return memo[1]
+        X, w, dt = self._cloud()
         mean, cov = velocity_moments(X, w, self._vphi_rows(), self._vphi_speed_std)
         if dt > 0.0:
-            cov = cov + np.diag(self.config.process_variances(dt))
+            cov = cov + np.diag(self._q2 * dt)  # config.process_variances(dt), the same numbers (gating_moments)
         if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
             self._warn("non-finite estimate; the last finite estimate is returned")
             if self._last_good is not None:
@@ -622,4 +697,6 @@ class ParticleFilter(PersonFilter):
             warnings=tuple(self._notes),
         )
         self._last_good = est
+        self._estimate_memo = (self.particles, est)
+        self._cloud_memo = None  # the estimate answers both from now on; the moved cloud (N, 4) need not stay
         return est

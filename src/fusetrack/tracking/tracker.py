@@ -486,16 +486,15 @@ class Tracker:
         """The track's predicted measurement (r [m], φ [rad]) and J P Jᵀ (2, 2): ``filters.models.range_bearing`` and
         its Jacobian for one state, written out on floats (the same operations: libm's hypot through numpy, atan2,
         the wrap)."""
-        est = self._estimate(t)
-        mx, my = np.asarray(est.mean, dtype=np.float64)[:2].tolist()
+        mean, P = self._gating(t)
+        mx, my = np.asarray(mean, dtype=np.float64).tolist()
         xl, yl, tl = pose.tolist()
         dx, dy = mx - xl, my - yl
         zp = (float(np.hypot(dx, dy)), _wrap(math.atan2(dy, dx) - tl))
         r2 = max(dx * dx + dy * dy, _MIN_RANGE2)
         r = math.sqrt(r2)
         J = np.array([[dx / r, dy / r], [-dy / r2, dx / r2]])
-        P = np.asarray(est.covariance, dtype=np.float64)[:2, :2]
-        return zp, J @ P @ J.T
+        return zp, J @ np.asarray(P, dtype=np.float64) @ J.T
 
     def _relative_laser_colour(
         self,
@@ -529,7 +528,7 @@ class Tracker:
         if target is None:
             return {}
         xy = _positions(dets, laser_idx, pose)
-        places = np.vstack([self._estimate(target).mean[None, :2], xy])
+        places = np.vstack([self._gating(target)[0][None], xy])
         # the image's own distances, not the ones its colour confidence flattened (docstring)
         unweighted = getattr(evidence, "unweighted", None)
         d = np.asarray(evidence(places) if unweighted is None else unweighted(places), dtype=np.float64)
@@ -871,6 +870,16 @@ class Tracker:
         if t.cached is None or t.cached[0] != t.version:
             t.cached = (t.version, t.filter.estimate())
         return t.cached[1]
+
+    @staticmethod
+    def _gating(t: _Managed) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The track's position mean (2,) [m] and covariance (2, 2) [m²], its estimate's to the bit, for the gates
+        before its update: ``PersonFilter.gating_moments`` (a particle filter's costs a fraction of its full
+        estimate, which the update would make stale), or the estimate's block when it is already at hand."""
+        if t.cached is not None and t.cached[0] == t.version:
+            est = t.cached[1]
+            return est.mean[:2], est.covariance[:2, :2]
+        return t.filter.gating_moments()
 
     def _gather_evidence(self, t: _Managed, got: list[Detection]) -> None:
         """Update a tentative track's evidence: its travel from birth, moving or seen-through detections, and
