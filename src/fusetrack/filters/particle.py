@@ -641,12 +641,14 @@ class ParticleFilter(PersonFilter):
         and heading moments (the Rao-Blackwellised speed, the heading's Newton steps: most of its cost); read-only,
         kept until the state changes.
 
-        The same operations on the same numbers as :func:`velocity_moments`' position block: the mean by the same
-        product ``w @ X[:, :2]``; the covariance by the same (4, N) × (N, 4) BLAS product of the deviations laid
-        out as the estimate's, whose speed and heading columns (about 0 here, unwrapped) do not enter the position
-        block; a (2, N) × (N, 2) product would be summed in another order by some BLAS kernels (OpenBLAS's SSE ones
-        here: the last bit on most clouds). Then the same symmetrisation and Σ_P(dt). A non-finite result is the
-        estimate's own block (its fallback to the last finite estimate, and its warning)."""
+        The same floating-point operations on the same numbers as :func:`velocity_moments`' position block and
+        :meth:`estimate`'s Σ_P(dt): the mean by the same product ``w @ X[:, :2]``; the covariance by the same
+        (4, N) × (N, 4) BLAS product of the deviations laid out as the estimate's, whose speed and heading columns
+        (the particles' own here, not centred nor wrapped) do not enter the position block (a (2, N) × (N, 2)
+        product would be summed in another order by some BLAS kernels: OpenBLAS's SSE ones, the last bit on most
+        clouds); then the symmetrisation ½ (c + cᵀ) and the added diagonal on the block's four floats (IEEE
+        double arithmetic in Python is numpy's element by element). A non-finite result is the estimate's own block
+        (its fallback to the last finite estimate, and its warning)."""
         self._require_init("gating_moments")
         if self._estimate_memo is not None and self._estimate_memo[0] is self.particles:
             est = self._estimate_memo[1]
@@ -656,18 +658,21 @@ class ParticleFilter(PersonFilter):
             return memo[1], memo[2]
         X, w, dt = self._cloud()
         mean = w @ X[:, :2]
-        centre = np.zeros(4)
-        centre[:2] = mean
-        d = X - centre
+        d = X.copy()
+        d[:, :2] -= mean
         cov = (d * w[:, None]).T @ d
-        cov = 0.5 * (cov + cov.T)
-        if dt > 0.0:  # Σ_P(dt): _q2 · dt is config.process_variances(dt), q² · dt, the same numbers
-            cov = cov + np.diag(self._q2 * dt)
-        # finite here (the speed and heading columns too: they are the particles' own) → the estimate is finite
-        if not (math.isfinite(mean[0]) and math.isfinite(mean[1]) and np.isfinite(cov).all()):
+        # the whole product finite (the speed and heading columns too: they are the particles' own) → the estimate
+        # is finite, and its block is this one
+        total = float(cov.sum())
+        mx, my = mean.tolist()
+        if not (math.isfinite(total) and math.isfinite(mx) and math.isfinite(my)):
             est = self.estimate()
             return est.mean[:2], est.covariance[:2, :2]
-        block = cov[:2, :2]
+        (c00, c01, _, _), (c10, c11, _, _) = cov[:2].tolist()
+        a, b, c, e = 0.5 * (c00 + c00), 0.5 * (c01 + c10), 0.5 * (c10 + c01), 0.5 * (c11 + c11)
+        if dt > 0.0:  # + np.diag(_q2 · dt), its zeros too (0.0 turns a −0.0 into +0.0)
+            a, b, c, e = a + float(self._q2[0]) * dt, b + 0.0, c + 0.0, e + float(self._q2[1]) * dt
+        block = np.array([[a, b], [c, e]])
         self._gating_memo = (self.particles, mean, block)
         return mean, block
 
