@@ -205,7 +205,8 @@ class PipelineStep:
     ``kind`` ``"laser"`` or ``"camera"``; ``stamp_ns`` the scan's or the image's header stamp; for a laser step
     ``scan_index`` its place in the scan topic's stream (0-based), ``record_ns`` its log (record) time and
     ``step`` the front end's :class:`FrontEndStep` (None for a camera step, with ``scan_index`` -1);
-    ``detections`` the step's detections; ``tracks`` every track (in the tracking frame O);
+    ``detections`` the step's detections; ``tracks`` every track (in the tracking frame O; None for a camera step of
+    a run with ``camera_tracks=False``);
     ``tracking_pose`` the laser in O at the step; ``world_from_tracking`` maps O to W there (W_k · O_k⁻¹).
     """
 
@@ -215,7 +216,7 @@ class PipelineStep:
     record_ns: int
     step: FrontEndStep | None
     detections: list[Detection]
-    tracks: list[Track]
+    tracks: list[Track] | None
     tracking_pose: Pose2D
     world_from_tracking: Pose2D
     config: TrackerConfig
@@ -223,6 +224,8 @@ class PipelineStep:
     def confirmed_in_laser(self) -> list[tuple[int, float, float]]:
         """``(track_id, x, y)`` [m] of the reported tracks (:meth:`Track.reported`) in the laser frame of
         this step."""
+        if self.tracks is None:
+            raise ValueError("a camera step of run_pipeline(camera_tracks=False) has no tracks")
         laser_from_tracking = self.tracking_pose.inverse()
         out = []
         for tr in self.tracks:
@@ -402,6 +405,7 @@ def run_pipeline(
     detector_config: object | None = None,
     stats: dict | None = None,
     stages: object | None = None,
+    camera_tracks: bool = True,
 ) -> Iterator[PipelineStep]:
     """Run the front ends and ``tracker`` over ``reader``: a :class:`PipelineStep` per tracker step (module doc).
 
@@ -417,7 +421,10 @@ def run_pipeline(
     ``reference`` and ``status``, and ``seconds``: ``{"vision": s}``, the time [s] of the camera frames given
     to the tracker from their decoding to their colour evidence (for a consumer's timing). ``stages``: a
     :class:`fusetrack.config.FusetrackConfig` whose scan-matching, motion and leg sections the laser front end
-    uses (``map_config`` and ``detector_config`` are given apart).
+    uses (``map_config`` and ``detector_config`` are given apart). ``camera_tracks`` False: the camera steps' ``tracks``
+    are None, for a consumer that reads the laser steps' only (``fusetrack track``): the tracker then makes no
+    snapshots at those steps (``Tracker.step``'s ``snapshots``), and every step's other fields and every laser step's
+    tracks are the same.
     """
     from fusetrack.laser.frontend import run_laser_frontend
 
@@ -463,7 +470,7 @@ def run_pipeline(
                         _skip_frame(cam, frame, f"stamp {frame.stamp_ns} ns is before the last step's")
                         continue
                     pose = _interpolate(previous or current, current, frame.stamp_ns)
-                    out = _camera_step(cam, frame, pose, tracker, run.front_end)
+                    out = _camera_step(cam, frame, pose, tracker, run.front_end, camera_tracks)
                     if out is None:
                         continue
                     dets, tracks = out
@@ -531,9 +538,10 @@ def _camera_ready(cam: _CameraState, frame: _Frame, front_end: object) -> bool:
 
 
 def _camera_step(
-    cam: _CameraState, frame: _Frame, laser_pose: Pose2D, tracker: Tracker, front_end: object
-) -> tuple[list[Detection], list[Track]] | None:
-    """One camera frame through the vision front end and the tracker; None when it gives no tracker step."""
+    cam: _CameraState, frame: _Frame, laser_pose: Pose2D, tracker: Tracker, front_end: object, snapshots: bool = True
+) -> tuple[list[Detection], list[Track] | None] | None:
+    """One camera frame through the vision front end and the tracker; None when it gives no tracker step.
+    ``snapshots`` False: the step's tracks are not made (None; ``Tracker.step``)."""
     from fusetrack.vision.frontend import VisionFrontEnd
     from fusetrack.vision.target_shoes import learn_shoes_at
 
@@ -614,6 +622,8 @@ def _camera_step(
         return None
     cam.seconds["vision"] += time.perf_counter() - t0
     cam.stats["used_frames"] += 1
+    if not snapshots:  # only then the keyword: a tracker-like object without it still runs the default
+        return dets, tracker.step(frame.stamp_ns, laser_pose, dets, colour, reporting=[CAMERA], snapshots=False)
     tracks = tracker.step(frame.stamp_ns, laser_pose, dets, colour, reporting=[CAMERA])
     return dets, tracks
 

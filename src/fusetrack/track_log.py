@@ -177,7 +177,7 @@ def track_log(
                     for tracked in run_pipeline(
                         reader, tracker, scan_topic, odom_topic, camera=setup, detector=detector,
                         map_config=map_config, detector_config=root.detector if detector == "learned" else None,
-                        stats=stats, stages=root,
+                        stats=stats, stages=root, camera_tracks=False,  # the outputs are the laser steps'
                     ):
                         if tracked.kind == "camera":
                             n_camera_steps += 1

@@ -64,6 +64,12 @@ class PersonFilter(ABC):
     #: Short name used in tables and JSON: ``"FPF"``, ``"LPF"``, ``"VPF"``, ``"BF"``, ``"EKF"``, ``"CI"``.
     name: str = "filter"
 
+    #: Whether :meth:`estimate` draws from the filter's generator (CI's weight search by PSO): then an estimate left
+    #: unasked would change the numbers of every later one, so a caller that skips unread estimates (the tracker's
+    #: step without snapshots) asks for this filter's all the same. Every other filter's estimate is a pure function
+    #: of its state (a particle filter also keeps it as the fallback of a later non-finite one).
+    estimate_draws: bool = False
+
     @abstractmethod
     def initialize(self, mean: NDArray[np.float64], covariance: NDArray[np.float64], stamp_ns: int) -> None:
         """Start from a Gaussian ``N(mean (4,), covariance (4, 4))`` at ``stamp_ns``."""

@@ -79,6 +79,7 @@ class CovarianceIntersectionFilter(PersonFilter):
         self.config = config
         self.rng = rng
         self.optimiser = optimiser
+        self.estimate_draws = optimiser == "pso"  # the PSO's swarm is drawn from rng at every estimate
         self.laser = ExtendedKalmanFilter(config, sensors=(LASER,), name=f"{name}/laser")
         self.camera = ExtendedKalmanFilter(config, sensors=(CAMERA,), name=f"{name}/camera")
         self.omega = 0.5

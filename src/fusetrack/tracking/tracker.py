@@ -310,6 +310,7 @@ class Tracker:
         self._input_index: list[int] = []  # this step's kept detections → their index in the caller's list
         self._distances: dict[tuple[int, int], tuple] = {}
         self._last_colour: tuple[int, ColourEvidence] | None = None  # (stamp, evidence) of the last step with one
+        self._snapshots = True  # whether the step under way returns snapshots (step's snapshots)
         # probe the name now so a typo fails at construction, not at the first detection
         make_filter(filter_name, n_particles, self.filter_config, np.random.default_rng(0))
 
@@ -360,16 +361,25 @@ class Tracker:
         detections: Sequence[Detection],
         colour: ColourEvidence | None = None,
         reporting: Iterable[str] | None = None,
-    ) -> list[Track]:
+        *,
+        snapshots: bool = True,
+    ) -> list[Track] | None:
         """Advance to ``stamp_ns`` with the detections taken from ``laser_pose`` (world); returns every track.
 
         ``colour``: optional colour evidence for the target's filter (world positions (N, 2) → D_B (N,)).
         ``reporting``: the sensors whose data this step holds (``None``: every sensor). A track whose filter
         uses none of them (an LPF track at a camera frame) does not count the step as a miss.
+        ``snapshots``: False returns None instead of the tracks, for a caller that does not read this step's (the
+        pipeline's camera steps under ``fusetrack track``, which writes the laser steps only): the tracks'
+        estimates are then not made (a particle filter's costs a weighted mean and covariance with its speed and
+        heading moments), only their positions where the step needs them. Nothing else changes: the tracker's
+        state and every later step are the same, and :attr:`tracks` or :meth:`target` read before the next step
+        give what this step would have returned (made then, of the same state).
         """
         if self._last_stamp is not None and stamp_ns < self._last_stamp:
             raise input_error("tracker", f"stamp {stamp_ns} ns is before the previous step's {self._last_stamp} ns")
         self._last_stamp = stamp_ns
+        self._snapshots = snapshots
         reporting = None if reporting is None else tuple(reporting)
         self._distances = {}  # this step's D_B, (id(model), id(histogram)) → (model, histogram, D_B)
         cfg = self.config
@@ -433,11 +443,17 @@ class Tracker:
         self._merge_duplicates()
         self._life_cycle(stamp_ns)
         self._choose_target(pose_arr)
-        return [self._snapshot(t) for t in self._tracks]
+        if snapshots:
+            return [self._snapshot(t) for t in self._tracks]
+        for t in self._tracks:  # an estimate that draws (CI's PSO) is made all the same: skipping it moves later ones
+            if t.filter.estimate_draws:
+                self._estimate(t)
+        return None
 
     @property
     def tracks(self) -> list[Track]:
-        """Snapshots of the current tracks."""
+        """Snapshots of the current tracks (made when asked: after a step without snapshots, what it would have
+        returned)."""
         return [self._snapshot(t) for t in self._tracks]
 
     def target(self) -> Track | None:
@@ -677,7 +693,7 @@ class Tracker:
         P = np.linalg.inv(sum(infos))
         xy = P @ sum(I @ m for I, m in zip(infos, means, strict=True))
         for other in self._tracks:
-            if other.state != LOST and np.linalg.norm(self._estimate(other).mean[:2] - xy) < cfg.birth_exclusion_m:
+            if other.state != LOST and np.linalg.norm(self._position(other) - xy) < cfg.birth_exclusion_m:
                 return
         heading = float(np.arctan2(xy[1] - pose[1], xy[0] - pose[0]))
         mean = np.array([xy[0], xy[1], cfg.init_speed_mps, heading])
@@ -726,7 +742,7 @@ class Tracker:
         active = [t for t in self._tracks if t.state != LOST]
         if len(active) < 2:
             return
-        xy = [np.asarray(self._estimate(t).mean, dtype=np.float64)[:2].tolist() for t in active]
+        xy = [np.asarray(self._position(t), dtype=np.float64).tolist() for t in active]
         # every pair's distance on floats (numpy's per-call cost is most of the work at a few tracks): the array
         # code's sqrt(dx² + dy²), its squares as products (numpy's ** 2 is x * x; Python's calls pow)
         limit = self.config.merge_distance_m
@@ -773,7 +789,7 @@ class Tracker:
                 t.state = LOST
                 t.lost_ns = stamp_ns
                 if t.id == self.target_id:
-                    self._last_target_xy = self._estimate(t).mean[:2].copy()
+                    self._last_target_xy = self._position(t).copy()
             if t.state == LOST and t.lost_ns is not None and (stamp_ns - t.lost_ns) * _NS > cfg.forget_after_s:
                 continue
             keep.append(t)
@@ -785,7 +801,7 @@ class Tracker:
         current = next((t for t in self._tracks if t.id == self.target_id and t.state != LOST), None)
         use_ref = cfg.use_colour and self.target_reference is not None
         if current is not None:
-            self._last_target_xy = self._estimate(current).mean[:2].copy()
+            self._last_target_xy = self._position(current).copy()
             if use_ref:
                 # the id follows the colour: another confirmed track that matches clearly better takes it
                 best = min((t for t in confirmed if t is not current and not math.isnan(t.target_d)),
@@ -824,7 +840,7 @@ class Tracker:
             if last is None:
                 chosen = confirmed[0]
             else:
-                dist = [float(np.linalg.norm(self._estimate(t).mean[:2] - last)) for t in confirmed]
+                dist = [float(np.linalg.norm(self._position(t) - last)) for t in confirmed]
                 k = int(np.argmin(dist))
                 if dist[k] > cfg.reacquire_distance_m:
                     return
@@ -841,7 +857,7 @@ class Tracker:
         cfg = self.config
         if cfg.target_max_range_m is None:
             return True
-        dx, dy = self._estimate(t).mean[:2] - pose[:2]
+        dx, dy = self._position(t) - pose[:2]
         bearing = math.degrees(abs(math.remainder(math.atan2(dy, dx) - float(pose[2]), math.tau)))
         return math.hypot(dx, dy) <= cfg.target_max_range_m and bearing <= cfg.target_max_bearing_deg
 
@@ -881,6 +897,15 @@ class Tracker:
             return est.mean[:2], est.covariance[:2, :2]
         return t.filter.gating_moments()
 
+    def _position(self, t: _Managed) -> NDArray[np.float64]:
+        """The track's position mean (2,) [m] in the tracking frame, its estimate's ``mean[:2]`` to the bit (read-only:
+        copy it to keep it), for the tracker's own reads after the update (merging, the birth exclusion, the target):
+        the estimate when the step makes snapshots, which need it anyway; else the gate's moments (:meth:`_gating`),
+        so that a step without snapshots makes no full estimate nobody reads."""
+        if self._snapshots:
+            return self._estimate(t).mean[:2]
+        return self._gating(t)[0]
+
     def _gather_evidence(self, t: _Managed, got: list[Detection]) -> None:
         """Update a tentative track's evidence: its travel from birth, moving or seen-through detections, and
         its detections' scores."""
@@ -892,7 +917,7 @@ class Tracker:
                 t.score_sum += float(d.score)
                 t.n_scored += 1
         if t.born_xy is not None:
-            xy = self._estimate(t).mean[:2]
+            xy = self._position(t)
             t.travel_m = max(t.travel_m, float(np.hypot(*(xy - t.born_xy))))
         cfg = self.config
         if cfg.confirm_llr is not None:
