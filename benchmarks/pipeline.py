@@ -12,7 +12,12 @@ Run ``python benchmarks/pipeline.py`` (``--json`` for one JSON object, ``--quick
   per log second of the laser front end (``LaserFrontEnd.push``), the tracker's laser steps, the JPEG decode
   (``CompressedImage.decode``), the vision front end, the tracker's camera steps, and the rest (reading the log).
 * **tracker / filter** (issue 8: at most 3×): the median tracker step at a camera frame (given model) over one FPF
-  step at N = 100 (predict, update with a real frame's colour evidence, estimate) timed alone. A second, separate
+  step at N = 100 (predict, update with a real frame's colour evidence, estimate) timed alone. The step is timed as
+  ``fusetrack track`` runs it: without the snapshots of the tracks that nobody reads at a camera step
+  (``run_pipeline(camera_tracks=False)``, when the code has it); a separate given-model run times the step with
+  its snapshots, the definition before session 10 (``tracker_over_filter_with_snapshots``). Both also time
+  ``Tracker.walking_tracks`` apart, the tracks' headings the pipeline asks for before each camera step (outside
+  the step: it makes the estimates a camera step before it did not). A second, separate
   given-model run also times the tracks' filters inside each tracker step (``predict``, ``update``, ``estimate``,
   ``gating_moments`` of every track's filter): the step minus that is the tracker's own time. That line exists
   because the ratio divides by one filter step, while a camera step must also take every active track's position
@@ -81,15 +86,16 @@ def _vision_timer(time_filters: bool = False) -> tuple[dict, object]:
     spent: dict = {"vision_s": 0.0, "frames": 0, "camera_steps_s": [], "camera_steps_cpu_s": [],
                    "laser_steps_s": 0.0, "laser_s": 0.0, "decode_s": 0.0, "camera_steps_filters_s": [],
                    "camera_steps_filter_calls": [], "laser_steps_filters_s": 0.0,
-                   "camera_filter_calls_s": {}}
+                   "camera_filter_calls_s": {}, "camera_steps_walking_s": []}
     # the filters' time and calls in the tracker step under way, in all and each call's by method
     in_step: dict = {"filters_s": 0.0, "calls": 0, "by_method": {}}
+    walking_s = [0.0]  # Tracker.walking_tracks's time since the last tracker step (the pipeline's, before a camera one)
     # gating_moments: the gate's position moments (session 10); an older code without it is timed without it
     filter_methods = {name: getattr(ParticleFilter, name)
                       for name in ("predict", "update", "estimate", "gating_moments") if hasattr(ParticleFilter, name)}
     cls = frontend.VisionFrontEnd
     original = {name: getattr(cls, name) for name in ("frame", "push", "colour_evidence")}
-    step, push, decode = Tracker.step, LaserFrontEnd.push, CompressedImage.decode
+    step, push, decode, walking = Tracker.step, LaserFrontEnd.push, CompressedImage.decode, Tracker.walking_tracks
 
     def timed(name: str):  # noqa: ANN202
         def wrapper(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
@@ -115,14 +121,15 @@ def _vision_timer(time_filters: bool = False) -> tuple[dict, object]:
                 in_step["by_method"].setdefault(name, []).append(took)
         return wrapper
 
-    def tracker_step(self, stamp_ns, laser_pose, detections, colour=None, reporting=None):  # noqa: ANN001, ANN202
+    def tracker_step(self, stamp_ns, laser_pose, detections, colour=None, reporting=None, **k):  # noqa: ANN001, ANN003, ANN202
         in_step["filters_s"], in_step["calls"], in_step["by_method"] = 0.0, 0, {}
         t, c = time.perf_counter(), time.process_time()
         try:
-            return step(self, stamp_ns, laser_pose, detections, colour, reporting)
+            return step(self, stamp_ns, laser_pose, detections, colour, reporting, **k)
         finally:
             if reporting is not None and list(reporting) == [CAMERA]:
                 spent["camera_steps_s"].append(time.perf_counter() - t)
+                spent["camera_steps_walking_s"].append(walking_s[0])
                 spent["camera_steps_cpu_s"].append(time.process_time() - c)
                 spent["camera_steps_filters_s"].append(in_step["filters_s"])
                 spent["camera_steps_filter_calls"].append(in_step["calls"])
@@ -131,6 +138,14 @@ def _vision_timer(time_filters: bool = False) -> tuple[dict, object]:
             else:
                 spent["laser_steps_s"] += time.perf_counter() - t
                 spent["laser_steps_filters_s"] += in_step["filters_s"]
+            walking_s[0] = 0.0
+
+    def walking_tracks(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+        t = time.perf_counter()
+        try:
+            return walking(self, *a, **k)
+        finally:
+            walking_s[0] += time.perf_counter() - t
 
     def laser_push(self, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
         t = time.perf_counter()
@@ -149,6 +164,7 @@ def _vision_timer(time_filters: bool = False) -> tuple[dict, object]:
     for name in original:
         setattr(cls, name, timed(name))
     Tracker.step, LaserFrontEnd.push, CompressedImage.decode = tracker_step, laser_push, timed_decode
+    Tracker.walking_tracks = walking_tracks
     if time_filters:
         for name in filter_methods:
             setattr(ParticleFilter, name, timed_filter(name))
@@ -156,7 +172,7 @@ def _vision_timer(time_filters: bool = False) -> tuple[dict, object]:
     def restore() -> None:
         for name, fn in original.items():
             setattr(cls, name, fn)
-        Tracker.step, LaserFrontEnd.push, CompressedImage.decode = step, push, decode
+        Tracker.step, LaserFrontEnd.push, CompressedImage.decode, Tracker.walking_tracks = step, push, decode, walking
         for name, fn in filter_methods.items():
             setattr(ParticleFilter, name, fn)
 
@@ -240,7 +256,19 @@ def _filter_step_ms(bag: Path, reference: np.ndarray, n: int = 200, by_method: d
     return float(np.median(times[n // 4 :]) * 1e3), float(np.median(cpu[n // 4 :]) * 1e3)
 
 
-def _fused(bag: Path, mode: str, reference: np.ndarray, time_filters: bool = False) -> dict:
+def _camera_tracks_option() -> bool:
+    """Whether this code's pipeline can leave out the camera steps' tracks (``run_pipeline``'s ``camera_tracks``,
+    session 10): then ``fusetrack track`` does, and the benchmark times it so."""
+    import inspect
+
+    from fusetrack.pipeline import run_pipeline
+
+    return "camera_tracks" in inspect.signature(run_pipeline).parameters
+
+
+def _fused(bag: Path, mode: str, reference: np.ndarray, time_filters: bool = False, snapshots: bool = False) -> dict:
+    """One run of ``bag`` through the pipeline in ``mode`` (laser, auto, given); ``snapshots``: the camera steps
+    make their tracks' snapshots even when the code can leave them out (the definition before session 10)."""
     from fusetrack.io import open_reader
     from fusetrack.pipeline import CameraSetup, run_pipeline
     from fusetrack.track_log import real_tracker_config
@@ -261,7 +289,8 @@ def _fused(bag: Path, mode: str, reference: np.ndarray, time_filters: bool = Fal
             warnings.simplefilter("ignore")
             tracker = Tracker(config, "FPF", 100, np.random.default_rng(0),
                               target_reference=reference if mode == "given" else None)
-            for step in run_pipeline(reader, tracker, "/scan", "/odom", camera=camera):
+            options = {} if snapshots or not _camera_tracks_option() else {"camera_tracks": False}
+            for step in run_pipeline(reader, tracker, "/scan", "/odom", camera=camera, **options):
                 if step.kind == "laser":
                     first = step.stamp_ns if n == 0 else first
                     last = step.stamp_ns
@@ -271,11 +300,13 @@ def _fused(bag: Path, mode: str, reference: np.ndarray, time_filters: bool = Fal
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     log_s = (last - first) * 1e-9
     steps = spent["camera_steps_s"]
+    walking = np.array(spent["camera_steps_walking_s"])
     per_log_s = 1e3 / max(log_s, 1e-9)
     # where a second of log goes [ms]: each part's wall time per log second; "rest" is reading the log
     # (deserialising the messages), the pipeline's own work and the benchmark's timers
     parts = {"laser_front_end": spent["laser_s"], "tracker_laser_steps": spent["laser_steps_s"],
-             "jpeg_decode": spent["decode_s"], "vision": spent["vision_s"], "tracker_camera_steps": sum(steps)}
+             "jpeg_decode": spent["decode_s"], "vision": spent["vision_s"], "tracker_camera_steps": sum(steps),
+             "tracker_walking_tracks": sum(spent["camera_steps_walking_s"])}
     parts["rest"] = wall - sum(parts.values())
     if time_filters:
         # the tracker's camera step apart into its filters' calls and the rest, the tracker's own work (medians
@@ -305,6 +336,12 @@ def _fused(bag: Path, mode: str, reference: np.ndarray, time_filters: bool = Fal
             "camera_step_ms": round(float(np.median(steps)) * 1e3, 3) if steps else None,
             "camera_step_cpu_ms": round(float(np.median(spent["camera_steps_cpu_s"])) * 1e3, 3) if steps else None,
             "camera_steps_ms_per_log_s": round(sum(steps) * per_log_s, 1),
+            # Tracker.walking_tracks before each camera step (the pipeline's, for the shoes' yaw): the median and mean
+            # over the camera steps, and the median of the step with it [ms]
+            **({"walking_tracks_ms": round(float(np.median(walking)) * 1e3, 3),
+                "walking_tracks_mean_ms": round(float(np.mean(walking)) * 1e3, 3),
+                "camera_step_with_walking_ms": round(float(np.median(np.array(steps) + walking)) * 1e3, 3)}
+               if steps else {}),
             "ms_per_log_s": {k: round(v * per_log_s, 1) for k, v in parts.items()}}
 
 
@@ -334,6 +371,17 @@ def speed(tmp: Path, duration_s: float) -> dict:
     out["tracker_over_filter"] = round(out["given"]["camera_step_ms"] / out["filter_step_ms"], 2)
     # by CPU time too: on a loaded machine a longer step waits for the core more often than a short one
     out["tracker_over_filter_cpu"] = round(out["given"]["camera_step_cpu_ms"] / out["filter_step_cpu_ms"], 2)
+    # the step with the tracks' headings the pipeline asks for before it (the estimates a step without snapshots
+    # left for them)
+    out["tracker_over_filter_with_walking"] = round(out["given"]["camera_step_with_walking_ms"]
+                                                    / out["filter_step_ms"], 2)
+    # the definition before session 10: every camera step makes its tracks' snapshots (a run of its own; the same
+    # as "given" on a code without run_pipeline's camera_tracks)
+    old = _fused(bag, "given", reference, snapshots=True) if _camera_tracks_option() else out["given"]
+    out["given_with_snapshots"] = old
+    out["camera_tracks_option"] = _camera_tracks_option()
+    out["tracker_over_filter_with_snapshots"] = round(old["camera_step_ms"] / out["filter_step_ms"], 2)
+    out["tracker_over_filter_with_snapshots_cpu"] = round(old["camera_step_cpu_ms"] / out["filter_step_cpu_ms"], 2)
     # a separate given-model run with the filters' calls timed inside the tracker's steps (not in the line above:
     # its timers add a few µs a step)
     split = _fused(bag, "given", reference, time_filters=True)
@@ -418,6 +466,16 @@ def main(argv: list[str] | None = None) -> int:
           f"3x); camera steps {fused['given']['camera_steps_ms_per_log_s']:.0f} ms per second of log")
     print(f"  by process CPU time: tracker camera step {fused['given']['camera_step_cpu_ms']:.3f} ms, FPF step "
           f"{fused['filter_step_cpu_ms']:.3f} ms, tracker / filter {fused['tracker_over_filter_cpu']:.2f}x")
+    given, old = fused["given"], fused["given_with_snapshots"]
+    print(f"  with Tracker.walking_tracks before the step (the pipeline's, for the shoes' yaw; median "
+          f"{given['walking_tracks_ms']:.3f} ms, mean {given['walking_tracks_mean_ms']:.3f} ms): step + it "
+          f"{given['camera_step_with_walking_ms']:.3f} ms, {fused['tracker_over_filter_with_walking']:.2f}x the FPF "
+          "step")
+    print(f"  the camera step with its snapshots (the definition before session 10"
+          f"{'' if fused['camera_tracks_option'] else '; this code always makes them: the run above'}): "
+          f"{old['camera_step_ms']:.3f} ms, tracker / filter {fused['tracker_over_filter_with_snapshots']:.2f}x "
+          f"(CPU {fused['tracker_over_filter_with_snapshots_cpu']:.2f}x); with walking_tracks "
+          f"{old['camera_step_with_walking_ms']:.3f} ms")
     split = fused["given_split"]
     print(f"  the camera step apart (a second given-model run, its filters' calls timed): step "
           f"{split['camera_step_ms']:.3f} ms = its tracks' filters {split['filters_in_camera_step_ms']:.3f} ms "
