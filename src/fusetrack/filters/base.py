@@ -64,6 +64,12 @@ class PersonFilter(ABC):
     #: Short name used in tables and JSON: ``"FPF"``, ``"LPF"``, ``"VPF"``, ``"BF"``, ``"EKF"``, ``"CI"``.
     name: str = "filter"
 
+    #: Whether :meth:`estimate` draws from the filter's generator (CI's weight search by PSO): then an estimate left
+    #: unasked would change the numbers of every later one, so a caller that skips unread estimates (the tracker's
+    #: step without snapshots) asks for this filter's all the same. Every other filter's estimate is a pure function
+    #: of its state (a particle filter also keeps it as the fallback of a later non-finite one).
+    estimate_draws: bool = False
+
     @abstractmethod
     def initialize(self, mean: NDArray[np.float64], covariance: NDArray[np.float64], stamp_ns: int) -> None:
         """Start from a Gaussian ``N(mean (4,), covariance (4, 4))`` at ``stamp_ns``."""
@@ -84,6 +90,16 @@ class PersonFilter(ABC):
     @abstractmethod
     def estimate(self) -> Estimate:
         """The current estimate with its covariance."""
+
+    def gating_moments(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """What an association's gate needs of the current estimate: the position mean (2,) [m] and its covariance
+        (2, 2) [m²] in the tracking (world) frame, equal to the bit to :meth:`estimate`'s ``mean[:2]`` and
+        ``covariance[:2, :2]``. Read-only views (copy them to keep them).
+
+        This default takes them from :meth:`estimate`; a filter whose full estimate costs more than its position
+        block (a particle filter's speed and heading moments) computes the block alone."""
+        est = self.estimate()
+        return est.mean[:2], est.covariance[:2, :2]
 
     # --- shared bookkeeping of the recursive filters (stamp, per-step notes, sensors used) ----------------
     #: Float round-off [s] allowed on ``max_gap_s``: 20 accumulated 0.1 s steps are 2.0000000000000004 s.
