@@ -76,6 +76,7 @@ def associate(
     colour_sigma: float = DEFAULT_COLOUR_SIGMA,
     colour_gate: float | None = None,
     log_det: bool = True,
+    beyond_gate: ArrayLike | None = None,
 ) -> Association:
     """Assign range-bearing detections to tracks by gated global nearest neighbour.
 
@@ -100,6 +101,10 @@ def associate(
     log_det:
         add ``ln det S`` to the cost (the likelihood's normaliser), so that a confident track is not
         beaten by a vague one at the same Mahalanobis distance.
+    beyond_gate:
+        optional (T, D) booleans: pairs allowed whatever their Mahalanobis distance (``colour_gate`` still
+        applies); their cost is the same sum. The caller's evidence that the detection is the track's person
+        although the track's prediction did not expect it there (the tracker's re-anchoring of its target).
 
     Returns
     -------
@@ -123,8 +128,13 @@ def associate(
     if n_t == 0 or n_d == 0:
         empty = np.zeros((n_t, n_d))
         return Association([], list(range(n_t)), list(range(n_d)), empty, np.full((n_t, n_d), np.inf))
+    extra = None
+    if beyond_gate is not None:
+        extra = np.asarray(beyond_gate, dtype=bool)
+        if extra.shape != (n_t, n_d):
+            raise input_error("beyond_gate", f"shape {extra.shape}, expected ({n_t}, {n_d})")
     if n_t * n_d <= _SMALL:
-        return _associate_small(zp, s, zd, colour_distance, gate, colour_sigma, colour_gate, log_det)
+        return _associate_small(zp, s, zd, colour_distance, gate, colour_sigma, colour_gate, log_det, extra)
     if not (np.all(np.isfinite(zp)) and np.all(np.isfinite(zd)) and np.all(np.isfinite(s))):
         raise input_error("associate", "non-finite predicted measurement, detection or covariance")
 
@@ -141,6 +151,8 @@ def associate(
     if log_det:
         cost = cost + np.log(det)
     allowed = d2 <= gate
+    if extra is not None:
+        allowed |= extra
     if colour_distance is not None:
         cd = np.asarray(colour_distance, dtype=np.float64)
         if cd.shape != (n_t, n_d):
@@ -190,6 +202,7 @@ _TWO_PI = 2.0 * math.pi
 def _associate_small(
     zp: NDArray[np.float64], s: NDArray[np.float64], zd: NDArray[np.float64], colour_distance: ArrayLike | None,
     gate: float, colour_sigma: float, colour_gate: float | None, log_det: bool,
+    beyond_gate: NDArray[np.bool_] | None = None,
 ) -> Association:
     """:func:`associate` for a few pairs, on Python floats (see ``_SMALL``)."""
     n_t, n_d = len(zp), len(zd)
@@ -216,7 +229,7 @@ def _associate_small(
                 raise input_error("innovation_cov", "not positive definite")
             m2 = (s11 * (nu0 * nu0) - (s01 + s10) * nu0 * nu1 + s00 * (nu1 * nu1)) / det
             c = m2 + math.log(det) if log_det else m2
-            ok = m2 <= gate
+            ok = m2 <= gate or (beyond_gate is not None and bool(beyond_gate[i, j]))
             if cd is not None and math.isfinite(cd[i][j]):
                 q = cd[i][j] / colour_sigma
                 c = c + q * q
