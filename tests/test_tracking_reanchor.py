@@ -48,12 +48,13 @@ def _det(sensor: str, xy: np.ndarray, stamp: int, colour_distance: float | None 
 
 
 @pytest.mark.parametrize(("colour_distance", "reanchor", "taken"),
-                         [(0.03, True, True), (0.03, False, False), (0.45, True, False)])
+                         [(0.03, True, True), (0.03, False, False), (0.2, True, False), (0.45, True, False)])
 def test_the_target_takes_a_camera_detection_of_its_shoes_outside_its_gate(
         colour_distance: float, reanchor: bool, taken: bool) -> None:
     """A standing person tracked by laser and camera at (2, 0); then a camera frame whose only detection is 0.3 m
-    to the side (outside the track's gate: the track's σ is a few cm): taken when it clearly matches the target's
-    shoes, not when it is of another colour (D_B 0.45, inside the colour gate 0.5) or with the rule off."""
+    to the side (outside the track's gate: the track's σ is a few cm): taken when it matches the reference at least
+    as well as the track's own shoes did (D_B 0.05), not when it matches worse (0.2: within target_match, but worse
+    than the target's own), or is of another colour (D_B 0.45, inside the colour gate 0.5), or with the rule off."""
     person = np.array([2.0, 0.0])
     tracker = Tracker(TrackerConfig(target_reanchor=reanchor), "FPF", 200, np.random.default_rng(3),
                       target_reference=REFERENCE)

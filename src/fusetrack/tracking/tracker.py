@@ -232,8 +232,9 @@ class TrackerConfig(BaseModel):
     # Why: on the realistic crossing (seed 1) the leg detector paired A's leg with B's, 0.15-0.36 m towards B, in
     # a camera gap; the target took that detection and walked onto B (docs/vision.md, § The crossing, session 8).
     laser_colour_age_s: float | None = Field(0.1, gt=0)
-    # The target's track takes a camera detection that clearly matches the target's shoes (D_B <= target_match)
-    # within birth_exclusion_m of its predicted place even when it is outside the kinematic gate (colour_gate still
+    # The target's track, when its own shoes read as a clear match (its running D_B <= target_match), takes a camera
+    # detection that matches the reference at least as well as its own shoes do (D_B <= its running D_B) within
+    # birth_exclusion_m of its predicted place even when it is outside the kinematic gate (colour_gate still
     # applies): the target seen where the track did not expect him re-anchors it (Tracker._reanchor_pairs says why).
     # False: the kinematic gate alone, as before.
     target_reanchor: bool = True
@@ -654,32 +655,41 @@ class Tracker:
         pose: NDArray[np.float64],
     ) -> NDArray[np.bool_] | None:
         """The (track, detection) pairs of an association (len(tracks), len(idx)) allowed past the kinematic gate
-        (``TrackerConfig.target_reanchor``): the target's track and each camera detection that clearly matches the
-        target's shoes (D_B to the reference, :meth:`_target_distance`, <= ``target_match``) and lies within
+        (``TrackerConfig.target_reanchor``): the target's track, when its running D_B to the reference (its own
+        camera detections') is a clear match (<= ``target_match``), and each camera detection that matches the
+        reference at least as well (D_B, :meth:`_target_distance`, <= that running D_B) and lies within
         ``birth_exclusion_m`` of the track's predicted position (tracking frame [m]); None when there is none.
 
         Why. Two rules of the tracker already say what such a detection is. ``birth_exclusion_m``: a detection
         that close to an active track starts no track of its own; it is taken to be that track's person seen off
-        the track's gate (a sharp turn, a merged leg pair), so it is dropped. ``target_match``: a camera detection
-        that close in colour to the reference is the target's shoes (a track matching it is chosen as the target
-        whatever the others). Together: the target, seen where his track did not expect him. Dropping him leaves
-        the track to whatever moved it there. On the realistic crossing (seed 1, docs/vision.md § The crossing,
-        session 10) leg pairs of A's leg and B's, 0.15-0.26 m from A towards B, pulled the track off A; the camera
-        then found A's shoes in every frame, 0.01-0.04 m from A at D_B 0.02-0.04, but 0.2-0.5 m from the track
-        (d² 11.4-33.2 against the 99 % gate 9.21), and the track, given no measurement but those pairs, walked
-        onto B. A camera detection is a measurement of the shoes (σ 3 cm), not of the legs: the filter's update
-        with it pulls the cloud back. The colour is what makes this safe: a detection of another colour (a
-        neighbour's shoes, a floor patch) stays behind the gate; the colour gate (``colour_gate``) still applies.
-        The association's cost is unchanged (d² + ln|S| + (D_B/σ_B)²), so another track nearer the detection
-        still takes it first."""
+        the track's gate (a sharp turn, a merged leg pair), so it is dropped. ``target_match``: a track whose camera
+        detections match the reference that closely is the target (it is chosen whatever the others). Together: a
+        detection of the target's shoes, read as the target's own read, near the target's track, is the target
+        seen where his track did not expect him. Dropping it leaves the track to whatever moved it there. On the
+        realistic crossing (seed 1, docs/vision.md § The crossing, session 10) leg pairs of A's leg and B's, 0.15-0.26
+        m from A towards B, pulled the track off A; the camera then found A's shoes in every frame, 0.01-0.04 m from
+        A at D_B 0.02-0.04 (the track's own 0.05), but 0.2-0.5 m from the track (d² 11.4-33.2 against the 99 % gate
+        9.21), and the track, given no measurement but those pairs, walked onto B. A camera detection is a
+        measurement of the shoes (σ 3 cm), not of the legs: the filter's update with it pulls the cloud back.
+
+        The colour is what makes it safe, so the test is the track's own colour, not the reference alone: a
+        detection that matches the reference worse than the target's own shoes do is more likely something else
+        (a neighbour's shoes, a pair of one shoe of each, a floor patch) than the target. On the same crossing with
+        D_B <= ``target_match`` alone (dev seeds 3 and 8): A's white trainers read 0.42-0.46, a pair between A and
+        B 0.25 was taken 0.27 m off and the track went to B (seed 3); B's white trainers read 0.31 against A's own
+        0.21 and took the track (seed 8). The colour gate (``colour_gate``) still applies, and the association's
+        cost is unchanged (d² + ln|S| + (D_B/σ_B)²), so another track nearer the detection still takes it first."""
         cfg = self.config
         if not (cfg.target_reanchor and cfg.use_colour and self.target_reference is not None):
             return None
         row = next((k for k, t in enumerate(tracks) if t.id == self.target_id), None)
         if row is None:
             return None
+        own = tracks[row].target_d  # nan before its first camera detection: no colour of its own to compare
+        if not own <= cfg.target_match:
+            return None
         colour = [self._target_distance(dets[j]) if dets[j].sensor == CAMERA else None for j in idx]
-        cam = [k for k, d in enumerate(colour) if d is not None and d <= cfg.target_match]
+        cam = [k for k, d in enumerate(colour) if d is not None and d <= own]
         if not cam:
             return None
         xy = _positions(dets, [idx[k] for k in cam], pose)
