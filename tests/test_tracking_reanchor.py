@@ -2,9 +2,9 @@
 
 On the realistic crossing (seed 1, docs/vision.md § The crossing, session 10) leg pairs made of A's leg and B's pull
 the target's track 0.2-0.5 m off A; the camera then finds A's shoes in every frame at D_B 0.02-0.04, outside the
-track's 99 % gate, and without them the track walks onto B. A camera detection that clearly matches the target's
-shoes (D_B <= target_match) within ``birth_exclusion_m`` of the target's track is the target's, gate or not; one of
-another colour is not.
+track's 99 % gate, and without them the track walks onto B. While the target's own shoes read as a clear match
+(its running D_B <= target_match), a camera detection that matches the reference at least as well as they do, within
+``birth_exclusion_m`` of the target's track, is the target's, gate or not; one that matches worse is not.
 """
 
 from __future__ import annotations

@@ -236,8 +236,10 @@ class TrackerConfig(BaseModel):
     # detection that matches the reference at least as well as its own shoes do (D_B <= its running D_B) within
     # birth_exclusion_m of its predicted place even when it is outside the kinematic gate (colour_gate still
     # applies): the target seen where the track did not expect him re-anchors it (Tracker._reanchor_pairs says why).
-    # False: the kinematic gate alone, as before.
-    target_reanchor: bool = True
+    # Off by default: on the realistic crossing it took the target off B on dev seed 1 (11 -> 0 steps) but onto
+    # false camera detections that read as well as the target's own shoes on held-out seeds 20 and 24 (0 -> 2, 0 -> 1
+    # steps; docs/vision.md, § The crossing, session 10). False: the kinematic gate alone.
+    target_reanchor: bool = False
 
     @field_validator("llr_free_space_bins")
     @classmethod
