@@ -305,14 +305,47 @@ def test_an_exposure_look_finds_grey_shoes_that_a_dark_frame_puts_in_the_floors_
     dark, _ = _grey_shoes_on_a_light_floor(0.55)
     assert int(dark[0, 0, 0]) == 110 and int(dark[300, 200, 0]) == 66 and int(dark[326, 200, 0]) == 121
     assert detect_shoes(dark, ref, ShoeConfig(exposure_gains=()), accept=inside) is None
-    assert detect_shoes(dark, ref, ShoeConfig(exposure_gains=(1.1,)), accept=inside) is None
-    det = detect_shoes(dark, ref, ShoeConfig(exposure_gains=(1.1, 1 / 0.55)), accept=inside)
+    assert detect_shoes(dark, ref, ShoeConfig(exposure_gains=(1.1,), exposure_place=False), accept=inside) is None
+    det = detect_shoes(dark, ref, ShoeConfig(exposure_gains=(1.1, 1 / 0.55), exposure_place=False), accept=inside)
     assert det is not None and sorted(r.bbox for r in det.regions) == uppers
     assert det.exposure_gain == pytest.approx(1 / 0.55)
     assert detect_shoes(dark, ref, ShoeConfig(), accept=inside) is None  # off by default
-    det = detect_shoes(dark, ref, ShoeConfig(exposure_gains=EXPOSURE_LOOKS), accept=inside)
+    det = detect_shoes(dark, ref, ShoeConfig(exposure_gains=EXPOSURE_LOOKS, exposure_place=False), accept=inside)
     assert det is not None and det.exposure_gain == 1.6
     assert sorted(r.bbox for r in det.regions) == [(u0, v0, w, h + 6) for u0, v0, w, h in uppers]
+
+
+def test_an_exposure_looks_pair_is_taken_only_where_the_place_test_accepts_it() -> None:
+    """``ShoeConfig.exposure_place`` (Round 9, the default): the looks run only with the caller's place test
+    (``look_place``; the front end's: inside the gate of the tracker's target prediction) and take only a pair it
+    accepts. The grey uppers at 0.55 of the reference's exposure (above), found only by the look at 1/0.55: kept
+    when the place test accepts them (asked once per look that found a pair, about that pair: the drawn uppers),
+    not when it refuses them, and no look runs without a place test; with ``exposure_place`` False, Round 8's looks
+    anywhere. In the frame at the reference's exposure the pair is found without a look and the test is not asked."""
+    ref = reference_from_regions([patch((120, 120, 120), 20)[:14], patch((220, 220, 220), 20)[:6]], value=True)
+    inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
+    one_look = ShoeConfig(exposure_gains=(1 / 0.55,))
+    assert one_look.exposure_place
+    dark, uppers = _grey_shoes_on_a_light_floor(0.55)
+    asked: list[list[tuple[int, int, int, int]]] = []
+
+    def place(answer: bool):  # noqa: ANN202
+        def test(det) -> bool:  # noqa: ANN001
+            asked.append(sorted(r.bbox for r in det.regions))
+            return answer
+        return test
+
+    det = detect_shoes(dark, ref, one_look, accept=inside, look_place=place(True))
+    assert det is not None and det.exposure_gain == pytest.approx(1 / 0.55)
+    assert sorted(r.bbox for r in det.regions) == uppers and asked == [uppers]
+    assert detect_shoes(dark, ref, one_look, accept=inside, look_place=place(False)) is None
+    assert len(asked) == 2
+    assert detect_shoes(dark, ref, one_look, accept=inside) is None  # no place test: no look
+    det = detect_shoes(dark, ref, one_look.model_copy(update={"exposure_place": False}), accept=inside)
+    assert det is not None and sorted(r.bbox for r in det.regions) == uppers
+    bright, _ = _grey_shoes_on_a_light_floor(1.0)
+    det = detect_shoes(bright, ref, one_look, accept=inside, look_place=place(False))
+    assert det is not None and det.exposure_gain == 1.0 and len(asked) == 2
 
 
 def test_an_exposure_look_is_the_colour_frame_of_the_scaled_image() -> None:
@@ -343,7 +376,7 @@ def test_an_exposure_looks_pair_must_match_the_whole_reference_as_the_targets_ow
     the box distance is sqrt(1 - sqrt(0.7 × 0.7)) = sqrt(0.3) = 0.548: refused with the guard, found without it."""
     ref = reference_from_regions([patch((120, 120, 120), 20)[:14], patch((220, 220, 220), 20)[:6]], value=True)
     inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
-    one_look = ShoeConfig(exposure_gains=(1 / 0.55,))
+    one_look = ShoeConfig(exposure_gains=(1 / 0.55,), exposure_place=False)
     assert one_look.exposure_max_box_distance == 0.52
     target, uppers = _grey_shoes_on_a_light_floor(0.55)
     det = detect_shoes(target, ref, one_look, accept=inside)

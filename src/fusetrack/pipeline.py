@@ -36,7 +36,7 @@ from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +52,9 @@ from fusetrack.laser.frontend import FrontEndStep, lookup_edges
 from fusetrack.messages import CameraInfo, CompressedImage, Image, LaserScan, Message
 from fusetrack.tracking.tracker import Tracker, TrackerConfig
 from fusetrack.types import CONFIRMED, Detection, Track
+
+if TYPE_CHECKING:
+    from fusetrack.vision.frontend import TargetPlace
 
 IMAGE_TYPES = (
     "sensor_msgs/msg/Image",
@@ -254,6 +257,7 @@ class _CameraState:
     laser_frame: str = "laser"  # the scans' frame
     edges: dict = field(default_factory=dict)  # child → (parent, T) of /tf_static and the first second of /tf
     seconds: dict = field(default_factory=lambda: {"vision": 0.0})  # stats["seconds"] (run_pipeline's doc)
+    look_stamps: list = field(default_factory=list)  # stats["exposure_look_stamps"] (run_pipeline's doc)
 
 
 class _MonotonicScans(Reader):
@@ -415,7 +419,9 @@ def run_pipeline(
     a corrupt one among them is counted here), ``frames_after_last_scan`` and ``clock_shift_s`` (the images'
     header clock moved onto the scans' by that much: ``io.clocks``),
     ``reference`` and ``status``, and ``seconds``: ``{"vision": s}``, the time [s] of the camera frames given
-    to the tracker from their decoding to their colour evidence (for a consumer's timing). ``stages``: a
+    to the tracker from their decoding to their colour evidence (for a consumer's timing); with a camera,
+    ``exposure_look_stamps``: the stamps [ns] of the frames whose detection an exposure look found
+    (``ShoeConfig.exposure_gains``; their count is ``camera``'s ``exposure_look_frames``). ``stages``: a
     :class:`fusetrack.config.FusetrackConfig` whose scan-matching, motion and leg sections the laser front end
     uses (``map_config`` and ``detector_config`` are given apart).
     """
@@ -432,7 +438,8 @@ def run_pipeline(
                      "status": "waiting for the target"}
         stats["camera"] = cam_stats
         cam = _CameraState(camera, cam_stats, info=camera.camera_info, reference=camera.reference,
-                           seconds=stats.setdefault("seconds", {"vision": 0.0}))
+                           seconds=stats.setdefault("seconds", {"vision": 0.0}),
+                           look_stamps=stats.setdefault("exposure_look_stamps", []))
         source = _CameraTee(checked, scan_topic, cam)
     sections = {}
     if stages is not None:
@@ -576,7 +583,9 @@ def _camera_step(
                                        cam.setup.vision_config)
             colours = candidate.frame(pixels)  # bin codes only: the same for any reference of these bins
             walking = walking_tracks(tracker, frame.stamp_ns, candidate.config)
-            dets = candidate.push(colours, laser_pose, frame.stamp_ns, walking_tracks_world=walking)
+            place = target_place(tracker, frame.stamp_ns)
+            dets = candidate.push(colours, laser_pose, frame.stamp_ns, walking_tracks_world=walking,
+                                  target_place_world=place)
             agreeing = [d for d in dets if _distance_to(d, laser_pose, target.position) <= AGREE_M]
             if not agreeing:
                 _count(cam, "frames_before_shoe_model")
@@ -591,7 +600,8 @@ def _camera_step(
                 ref = np.asarray(seen, dtype=np.float64) / float(np.sum(seen))
                 candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
                                            cam.setup.vision_config)
-                dets = candidate.push(colours, laser_pose, frame.stamp_ns, walking_tracks_world=walking)
+                dets = candidate.push(colours, laser_pose, frame.stamp_ns, walking_tracks_world=walking,
+                                      target_place_world=place)
             cam.reference, cam.vision = ref, candidate
             cam.stats["learned_reference"] = ref
             cam.stats["reference"] = f"learned at {frame.stamp_ns} ns from track {target.id}"
@@ -607,13 +617,18 @@ def _camera_step(
         if dets is None:
             colours = vision.frame(pixels)  # type: ignore[attr-defined]
             dets = vision.push(colours, laser_pose, frame.stamp_ns,  # type: ignore[attr-defined]
-                               walking_tracks_world=walking_tracks(tracker, frame.stamp_ns, vision.config))  # type: ignore[attr-defined]
+                               walking_tracks_world=walking_tracks(tracker, frame.stamp_ns, vision.config),  # type: ignore[attr-defined]
+                               target_place_world=target_place(tracker, frame.stamp_ns))
         colour = vision.colour_evidence(colours, world_T_camera) if tracker.config.use_colour else None  # type: ignore[attr-defined]
     except InputError as exc:
         _skip_frame(cam, frame, str(exc))
         return None
     cam.seconds["vision"] += time.perf_counter() - t0
     cam.stats["used_frames"] += 1
+    last = getattr(vision, "last", None)
+    if dets and last is not None and last.exposure_gain != 1.0:  # the detection of an exposure look
+        cam.stats["exposure_look_frames"] = cam.stats.get("exposure_look_frames", 0) + 1
+        cam.look_stamps.append(frame.stamp_ns)
     tracks = tracker.step(frame.stamp_ns, laser_pose, dets, colour, reporting=[CAMERA])
     return dets, tracks
 
@@ -634,6 +649,41 @@ def walking_tracks(tracker: object, stamp_ns: int, vision_config: object) -> NDA
     if fn is None:
         return None
     return fn(stamp_ns, float(vision_config.walking_min_speed_mps))  # type: ignore[attr-defined]
+
+
+def target_place(tracker: object, stamp_ns: int) -> TargetPlace | None:
+    """The tracker's target predicted to an image's stamp before its step, the exposure looks' place cue
+    (:class:`fusetrack.vision.frontend.TargetPlace`, in the tracking frame; ``ShoeConfig.exposure_place``); None
+    without a target (``tracker.target()`` None: no target yet, or lost), so no look runs then.
+
+    Read-only, from the tracker's public interface: the target track's last estimate (mean (4,) ``[x, y, v, φ]``,
+    covariance (4, 4), at its filter's stamp) moved to ``stamp_ns`` by the motion model linearised about the mean
+    (Eq. 10: mean f(X, dt), covariance F P Fᵀ + Σ_P(dt) with the tracker's ``filter_config`` process noise, dt
+    capped at its ``max_gap_s`` as the filters cap it), without predicting the filter (a particle filter would
+    draw from the tracker's generator). The gate is the tracker's own (``TrackerConfig.gate_chi2``, 99 % for
+    2 dof), tested as the tracker tests a camera detection against a track (``TargetPlace.d2``)."""
+    from fusetrack.filters.models import motion, motion_jacobian
+    from fusetrack.vision.frontend import TargetPlace
+
+    fn = getattr(tracker, "target", None)
+    target = fn() if fn is not None else None
+    if target is None:
+        return None
+    est = target.estimate
+    mean = np.asarray(est.mean, dtype=np.float64).reshape(4)
+    cov = np.asarray(est.covariance, dtype=np.float64).reshape(4, 4)
+    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(cov))):
+        return None
+    fcfg = getattr(tracker, "filter_config", None)
+    dt = max((int(stamp_ns) - int(est.stamp_ns)) * 1e-9, 0.0)
+    if fcfg is not None:
+        dt = min(dt, float(fcfg.max_gap_s))
+    jac = motion_jacobian(mean, dt)[0]
+    pred = jac @ cov @ jac.T
+    if fcfg is not None:
+        pred = pred + np.diag(fcfg.process_variances(dt))
+    xy = motion(mean, dt)[0, :2]
+    return TargetPlace(xy.copy(), 0.5 * (pred[:2, :2] + pred[:2, :2].T), float(tracker.config.gate_chi2))  # type: ignore[attr-defined]
 
 
 #: Laser and camera agree on the target when the camera's Z_C is within this of the laser track [m]: the

@@ -157,6 +157,12 @@ class TrackerGroup:
     def target(self) -> Track | None:
         return self.members[0].target()
 
+    @property
+    def filter_config(self) -> Any:
+        """The first member's filter settings (the process noise of ``pipeline.target_place``'s prediction of its
+        target)."""
+        return self.members[0].filter_config
+
     def walking_tracks(self, stamp_ns: int, min_speed_mps: float) -> NDArray[np.float64]:
         """``Tracker.walking_tracks`` of the member ``heading_from``: the one whose headings the camera front end
         is given (one front end feeds every member)."""

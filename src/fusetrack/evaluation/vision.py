@@ -28,12 +28,26 @@ A frame is *positive* for a person when both his shoes are in view and unocclude
   references, so the figure is a property of the two appearances, not of one frame).
 
 The top-level ``recall``, ``precision`` and ``median_error_m`` pool the frames of every class.
+
+**The front end as the pipeline runs it** (``front_end="pipeline"``, the default; docs/vision.md § Round 9).
+The evaluated frames go through the product's pipeline (:func:`fusetrack.pipeline.run_pipeline`) with the
+simulated run's laser scans and odometry: the laser front end (the paper's leg detector, as the simulated
+experiments run it) and the tracker (FPF, N = 100, with colour and the given reference, ``TrackerConfig``'s
+defaults, seeded by the run's seed) run over every scan, and the evaluated frames, the only camera frames of the
+stream (the camera at 1/``frame_step`` of its rate), reach the vision front end with what the pipeline gives
+it: the tracks' headings (``walking_tracks``) and the tracker's target predicted to the frame's stamp
+(``target_place``, the exposure looks' place cue). Nothing of the truth reaches the pipeline; the truth is used
+for the scoring only (Z_C put into the world with the true laser pose, as before). ``front_end="alone"``: each
+frame through a :class:`~fusetrack.vision.frontend.VisionFrontEnd` alone (no laser pose, no tracker: no
+walking direction, no place cue, so no exposure look), the harness before Round 9.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,11 +55,16 @@ from numpy.typing import NDArray
 
 from fusetrack.errors import InputError
 from fusetrack.evaluation.simulated import MATCH_RADIUS_M
+from fusetrack.geometry.frames import CAMERA_OPTICAL
 from fusetrack.geometry.se2 import Pose2D
+from fusetrack.io.base import Reader, TopicInfo
+from fusetrack.io.rosbag import KIND_CAMERA_INFO, KIND_COMPRESSED_IMAGE
+from fusetrack.messages import Message
 from fusetrack.sim.config import SimConfig
 from fusetrack.sim.mount import camera_mount, laser_mount_pose2d, world_T_camera_optical
-from fusetrack.sim.reader import SimulationReader
+from fusetrack.sim.reader import CAMERA_INFO, IMAGE, ODOM_TOPIC, SCAN, SimulationReader
 from fusetrack.sim.scene import Box, Cylinder, Wall
+from fusetrack.types import Detection
 from fusetrack.vision.colour import bhattacharyya
 from fusetrack.vision.frontend import VisionFrontEnd
 from fusetrack.vision.projection import project_points
@@ -195,7 +214,65 @@ def _positive(
     return True
 
 
-def _evaluate_pass(reader: SimulationReader, frame_step: int, seed: int) -> tuple[_Tally, dict]:
+class _EvaluatedFrames(Reader):
+    """The simulated run's stream with its camera frames replaced by the evaluated ones: every ``frame_step``-th
+    camera time, rendered by :meth:`SimulationReader.image_at` in time order with a generator seeded by ``seed``
+    afresh at each iteration (the frames of ``front_end="alone"``, bit for bit, however often the pipeline reads
+    the stream), each followed by its CameraInfo as the reader sends them."""
+
+    def __init__(self, inner: SimulationReader, times: NDArray[np.float64], seed: int) -> None:
+        self.inner, self.times, self.seed = inner, times, seed
+        self.source = inner.source
+
+    def topics(self) -> dict[str, TopicInfo]:
+        out = dict(self.inner.topics())
+        for name in (IMAGE, CAMERA_INFO):
+            out[name] = TopicInfo(name, out[name].msgtype, len(self.times))
+        return out
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[Message]:
+        wanted = set(self.topics()) if topics is None else set(topics)
+        rest = self.inner.messages(sorted(wanted - {IMAGE, CAMERA_INFO}))
+        return heapq.merge(rest, self._frames(wanted), key=lambda m: m.stamp_ns)
+
+    def _frames(self, wanted: set[str]) -> Iterator[Message]:
+        cam = self.inner.camera()
+        rng = np.random.default_rng(self.seed)
+        for t in self.times:
+            image = self.inner.image_at(float(t), rng)
+            if IMAGE in wanted:
+                yield Message(IMAGE, image.stamp_ns, image, KIND_COMPRESSED_IMAGE)
+            if CAMERA_INFO in wanted:
+                yield Message(CAMERA_INFO, image.stamp_ns, cam.camera_info(image.stamp_ns, CAMERA_OPTICAL),
+                              KIND_CAMERA_INFO)
+
+
+def _pipeline_detections(
+    reader: SimulationReader, times: NDArray[np.float64], reference: NDArray[np.float64], seed: int,
+    vision_config: object | None,
+) -> tuple[dict[int, list[Detection]], set[int]]:
+    """The camera detections the pipeline gives at each evaluated frame (module doc), by the frame's stamp [ns] (a
+    frame the pipeline did not use has none), and the stamps of the frames whose detection an exposure look
+    found."""
+    from fusetrack.pipeline import CameraSetup, run_pipeline
+    from fusetrack.tracking.tracker import Tracker, TrackerConfig
+
+    tracker = Tracker(TrackerConfig(), "FPF", 100, np.random.default_rng(seed), target_reference=reference)
+    camera = CameraSetup(IMAGE, CAMERA_INFO, reference=reference, vision_config=vision_config)
+    out: dict[int, list[Detection]] = {}
+    stats: dict = {}
+    for step in run_pipeline(_EvaluatedFrames(reader, times, seed), tracker, SCAN, ODOM_TOPIC, camera=camera,
+                             detector="paper", stats=stats):
+        if step.kind == "camera":
+            out[int(step.stamp_ns)] = list(step.detections)
+    return out, {int(s) for s in stats.get("exposure_look_stamps", [])}
+
+
+def _evaluate_pass(reader: SimulationReader, frame_step: int, seed: int, front_end: str = "pipeline",
+                   vision_config: object | None = None) -> tuple[_Tally, _Tally, dict]:
+    """One pass: the tally of the front end's detections, the tally without the exposure looks' detections (the
+    same pass: a frame whose detection a look found counted as one without a detection, which is what the front
+    end gives there with the looks off), and the look's summary."""
     cfg = reader.config
     run = reader.run
     cam = reader.camera()
@@ -205,11 +282,17 @@ def _evaluate_pass(reader: SimulationReader, frame_step: int, seed: int) -> tupl
     ref = _reference_of(reader, target_id)
     others = [w for w in run.scenario.walkers if w.person_id != target_id]
     other_db = {w.person_id: bhattacharyya(_reference_of(reader, w.person_id), ref) for w in others}
-    fe = VisionFrontEnd(info, camera_mount(cfg), laser_in_base, ref)
-    rng = np.random.default_rng(seed)
-    tally = _Tally()
+    rng = np.random.default_rng(seed)  # the frames' noise (front_end "alone"; the pipeline's reader seeds its own)
+    times = reader.camera_times[::frame_step]
+    fe = piped = None
+    looked: set[int] = set()
+    if front_end == "pipeline":
+        piped, looked = _pipeline_detections(reader, times, ref, seed, vision_config)
+    else:
+        fe = VisionFrontEnd(info, camera_mount(cfg), laser_in_base, ref, vision_config)  # type: ignore[arg-type]
+    tally, unlooked = _Tally(), _Tally()
     static = (list(run.scenario.world.clutter), list(run.scenario.world.walls))
-    for t in reader.camera_times[::frame_step]:
+    for t in times:
         t = float(t)
         robot = Pose2D.from_array(run.motion.pose_at(t)[0])
         w_T_c = world_T_camera_optical(robot, cfg)
@@ -217,36 +300,42 @@ def _evaluate_pass(reader: SimulationReader, frame_step: int, seed: int) -> tupl
         cam_T_w = w_T_c.inverse()
         parts = {w.person_id: w.parts(t) for w in run.scenario.walkers}
 
-        image = reader.image_at(t, rng)
-        dets = fe.push(image)
+        stamp = int(run.stamp_ns(t))
+        if piped is not None:
+            dets = piped.get(stamp, [])
+        else:
+            assert fe is not None
+            dets = fe.push(reader.image_at(t, rng))
         laser_pose = robot.compose(laser_in_base)
-        det_xy = [laser_pose.transform_points(
-            np.array([[d.measurement.z[0] * math.cos(d.measurement.z[1]),
-                       d.measurement.z[0] * math.sin(d.measurement.z[1])]]))[0] for d in dets]
         truth = {w.person_id: w.position(np.array([t]))[0] for w in run.scenario.walkers}
-        tally.frames += 1
-        tally.detections += len(dets)
-        dist_t = [float(np.hypot(*(p - truth[target_id]))) for p in det_xy]
-        tally.correct += sum(d < MATCH_RADIUS_M for d in dist_t)
-        if _positive(target_id, parts, origin, cam_T_w, info, static):
-            tally.positive += 1
-            if dist_t and min(dist_t) < MATCH_RADIUS_M:
-                tally.found += 1
-                lp = laser_pose.inverse().transform_points(truth[target_id][None])[0]
-                if math.hypot(lp[0], lp[1]) <= ERROR_RANGE_M:
-                    tally.errors.append(min(dist_t))
-        for w in others:
-            if not _positive(w.person_id, parts, origin, cam_T_w, info, static):
-                continue
-            rejected = all(float(np.hypot(*(p - truth[w.person_id]))) >= MATCH_RADIUS_M for p in det_xy)
-            tally.other_frames += 1
-            tally.other_rejected += rejected
-            tally.other_d_b.append(other_db[w.person_id])
-            if other_db[w.person_id] >= REJECT_D_B:
-                tally.other_far_frames += 1
-                tally.other_far_rejected += rejected
+        target_positive = _positive(target_id, parts, origin, cam_T_w, info, static)
+        lp = laser_pose.inverse().transform_points(truth[target_id][None])[0]
+        in_range = math.hypot(lp[0], lp[1]) <= ERROR_RANGE_M
+        positive_others = [w.person_id for w in others if _positive(w.person_id, parts, origin, cam_T_w, info, static)]
+        for tal, ds in ((tally, dets), (unlooked, [] if stamp in looked else dets)):
+            det_xy = [laser_pose.transform_points(
+                np.array([[d.measurement.z[0] * math.cos(d.measurement.z[1]),
+                           d.measurement.z[0] * math.sin(d.measurement.z[1])]]))[0] for d in ds]
+            tal.frames += 1
+            tal.detections += len(ds)
+            dist_t = [float(np.hypot(*(p - truth[target_id]))) for p in det_xy]
+            tal.correct += sum(d < MATCH_RADIUS_M for d in dist_t)
+            if target_positive:
+                tal.positive += 1
+                if dist_t and min(dist_t) < MATCH_RADIUS_M:
+                    tal.found += 1
+                    if in_range:
+                        tal.errors.append(min(dist_t))
+            for pid in positive_others:
+                rejected = all(float(np.hypot(*(p - truth[pid]))) >= MATCH_RADIUS_M for p in det_xy)
+                tal.other_frames += 1
+                tal.other_rejected += rejected
+                tal.other_d_b.append(other_db[pid])
+                if other_db[pid] >= REJECT_D_B:
+                    tal.other_far_frames += 1
+                    tal.other_far_rejected += rejected
     look = _look_summary(reader)
-    return tally, look
+    return tally, unlooked, look
 
 
 def _look_summary(reader: SimulationReader) -> dict:
@@ -263,13 +352,19 @@ def evaluate_vision(
     duration_s: float = 60.0,
     frame_step: int = 5,
     config: SimConfig | None = None,
+    front_end: str = "pipeline",
+    vision_config: object | None = None,
 ) -> dict:
     """Score the shoe detector on ``scenario`` / ``seed`` (module doc); a JSON-ready dict.
 
     ``frame_step``: every n-th camera frame is evaluated (5: 3 Hz at the default 15 Hz). With the realistic look
     (``camera.look``) one pass per class of :data:`CLASSES`; with the plain look one pass, filed under the class
-    of the target's shoe colour.
+    of the target's shoe colour. ``front_end``: "pipeline" (the frames through the pipeline with the simulated
+    scans, the tracker's cues included) or "alone" (module doc). ``vision_config``: the vision front end's
+    :class:`~fusetrack.vision.frontend.VisionConfig` (default: its defaults).
     """
+    if front_end not in ("pipeline", "alone"):
+        raise InputError(f"front_end {front_end!r}: expected 'pipeline' or 'alone'")
     if int(frame_step) != frame_step or frame_step < 1:
         raise InputError(f"--frame-step {frame_step!r}: must be an integer >= 1")
     if not (math.isfinite(duration_s) and duration_s > 0):
@@ -278,7 +373,7 @@ def evaluate_vision(
     t0 = time.perf_counter()
     look = getattr(cfg.camera, "look", "plain")
     classes: dict[str, dict | None] = {c: None for c in CLASSES}
-    total = _Tally()
+    total, total_unlooked = _Tally(), _Tally()
     passes = CLASSES if look == "realistic" else (None,)
     for cls in passes:
         c = cfg
@@ -286,10 +381,13 @@ def evaluate_vision(
             c = cfg.model_copy(deep=True)
             c.camera.realistic.target_class = cls
         reader = SimulationReader(scenario, seed, duration_s, c)
-        tally, look_info = _evaluate_pass(reader, int(frame_step), seed)
+        tally, unlooked, look_info = _evaluate_pass(reader, int(frame_step), seed, front_end, vision_config)
         name = cls if cls is not None else _plain_class(reader)
-        classes[name] = {**look_info, **tally.summary()}
+        classes[name] = {**look_info, **tally.summary(),
+                         "exposure_look_detections": tally.detections - unlooked.detections,
+                         "without_exposure_looks": unlooked.summary()}
         total.add(tally)
+        total_unlooked.add(unlooked)
     s = total.summary()
     return {
         "scenario": scenario,
@@ -297,6 +395,7 @@ def evaluate_vision(
         "duration_s": float(duration_s),
         "frame_step": int(frame_step),
         "look": look,
+        "front_end": front_end,
         "recall": s["recall"],
         "precision": s["precision"],
         "median_error_m": s["median_error_m"],
@@ -305,6 +404,8 @@ def evaluate_vision(
         "second_person_rejection_rate_d_b_ge_0_3": s["second_person_rejection_rate_d_b_ge_0_3"],
         "frames": s["frames"],
         "positive_frames": s["positive_frames"],
+        "exposure_look_detections": s["detections"] - total_unlooked.summary()["detections"],
+        "without_exposure_looks": {k: v for k, v in total_unlooked.summary().items() if k != "second_person_d_b"},
         "classes": classes,
         "elapsed_s": round(time.perf_counter() - t0, 2),
     }

@@ -122,12 +122,15 @@ def track_from_raw_sensors(
     tracker_config: TrackerConfig | None = None,
     warmup_s: float = WARMUP_S,
     sim_config: SimConfig | None = None,
+    vision_config: object | None = None,
 ) -> FusedTrackingResult:
     """Simulate ``scenario`` (laser and camera), run both front ends and the tracker, score against the truth.
 
     ``use_colour``: the tracker uses the target's reference histogram, the detections' histograms and the
     per-image colour evidence; False: colour-blind. ``tracker_config``: overrides (its ``use_colour`` is
     replaced by the argument). ``sim_config``: the simulator's settings (e.g. ``camera.look = "realistic"``).
+    ``vision_config``: the vision front end's :class:`~fusetrack.vision.frontend.VisionConfig` (default: its
+    defaults; :func:`exposure_looks_config` for the exposure looks' settings).
     """
     with_camera = CAMERA in FILTER_SENSORS.get(filter_name, (CAMERA,))
     if not with_camera:
@@ -141,7 +144,7 @@ def track_from_raw_sensors(
     tracker = Tracker(tcfg, filter_name, n_particles, np.random.default_rng(seed),
                       target_reference=given if use_colour else None)
     group = TrackerGroup([tracker])
-    camera = CameraSetup(IMAGE, CAMERA_INFO, reference=given) if with_camera else None
+    camera = CameraSetup(IMAGE, CAMERA_INFO, reference=given, vision_config=vision_config) if with_camera else None
     stats: dict = {}
     scorer = run_scored(reader, group, truth, camera=camera, stats=stats)
     reader.close()
@@ -180,9 +183,31 @@ def track_from_raw_sensors(
     )
 
 
+#: ``--exposure-looks``: the vision front end's exposure looks (``ShoeConfig.exposure_gains``,
+#: ``exposure_place``; docs/vision.md § Round 8, Round 9). "default": the front end's defaults; "off": none;
+#: "gated": Round 8's gains, a look's pair only inside the gate of the tracker's target prediction; "anywhere":
+#: Round 8's gains, a look's pair anywhere (Round 8 as it was).
+EXPOSURE_LOOK_MODES = ("default", "off", "gated", "anywhere")
+
+
+def exposure_looks_config(mode: str) -> object | None:
+    """The :class:`~fusetrack.vision.frontend.VisionConfig` of an ``--exposure-looks`` mode
+    (:data:`EXPOSURE_LOOK_MODES`); None for "default"."""
+    from fusetrack.errors import InputError
+    from fusetrack.vision.frontend import VisionConfig
+    from fusetrack.vision.shoes import EXPOSURE_LOOKS, ShoeConfig
+
+    if mode not in EXPOSURE_LOOK_MODES:
+        raise InputError(f"--exposure-looks {mode!r}: expected one of {', '.join(EXPOSURE_LOOK_MODES)}")
+    if mode == "default":
+        return None
+    gains = () if mode == "off" else EXPOSURE_LOOKS
+    return VisionConfig(shoes=ShoeConfig(exposure_gains=gains, exposure_place=mode != "anywhere"))
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m fusetrack.experiments.fused_tracking [--scenario S] [--seeds 0 1] [--filter FPF LPF]
-    [--look realistic|plain]``."""
+    [--look realistic|plain] [--exposure-looks default|off|gated|anywhere]``."""
     import argparse
     import json
 
@@ -194,8 +219,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--particles", type=int, default=100)
     p.add_argument("--look", choices=("realistic", "plain"), default=None,
                    help="the simulated camera's look (default: the simulator's, SimConfig().camera.look)")
+    p.add_argument("--exposure-looks", choices=EXPOSURE_LOOK_MODES, default="default",
+                   help="the vision front end's exposure looks (docs/vision.md § Round 9); default: its defaults")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
+    vision = exposure_looks_config(a.exposure_looks)
     sim = None
     if a.look is not None:
         sim = SimConfig()
@@ -206,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
             for name in a.filter:
                 f, _, blind = name.partition("-")
                 rows.append(track_from_raw_sensors(scen, seed, a.duration, f, a.particles, not blind,
-                                                   sim_config=sim).summary())
+                                                   sim_config=sim, vision_config=vision).summary())
     if a.json:
         print(json.dumps(rows, indent=2))
         return 0

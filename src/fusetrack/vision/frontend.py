@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -312,6 +313,38 @@ def _stamp_of(image: object, stamp_ns: int | None) -> int:
     if stamp_ns is not None:
         return int(stamp_ns)
     return int(getattr(image, "stamp_ns", 0))
+
+
+@dataclass(frozen=True)
+class TargetPlace:
+    """Where the tracker's target can be at an image's stamp: the place cue of the exposure looks
+    (``ShoeConfig.exposure_place``; the pipeline's :func:`fusetrack.pipeline.target_place`).
+
+    ``xy`` (2,) [m] the target's position predicted to the image's stamp and ``covariance`` (2, 2) [m²] its
+    covariance, in the tracking frame (the frame of :meth:`VisionFrontEnd.push`'s ``laser_pose_world``);
+    ``gate_chi2`` [-] the tracker's kinematic gate: a look's pair is taken only when its Z_C's d² against the
+    prediction, in range-bearing with S = J P Jᵀ + R as the tracker gates a camera detection, is at most this.
+    """
+
+    xy: NDArray[np.float64]
+    covariance: NDArray[np.float64]
+    gate_chi2: float
+
+    def d2(self, laser_pose: Pose2D, z: NDArray[np.float64], cov: NDArray[np.float64]) -> float:
+        """The squared Mahalanobis distance [-] of a range-bearing ``z`` (2,) [m, rad] with covariance ``cov``
+        (2, 2), taken from ``laser_pose``, to this prediction: the tracker's gate statistic
+        (``Tracker._predicted``: the prediction's range-bearing and J P Jᵀ; the bearing residual wrapped)."""
+        xl, yl, tl = (float(v) for v in laser_pose.as_array())
+        dx, dy = float(self.xy[0]) - xl, float(self.xy[1]) - yl
+        r2 = max(dx * dx + dy * dy, 1e-12)
+        r = math.sqrt(r2)
+        jac = np.array([[dx / r, dy / r], [-dy / r2, dx / r2]])
+        s = jac @ np.asarray(self.covariance, dtype=np.float64) @ jac.T + np.asarray(cov, dtype=np.float64)
+        res = np.array([float(z[0]) - r, float(wrap_angle(float(z[1]) - (math.atan2(dy, dx) - tl)))])
+        try:
+            return float(res @ np.linalg.solve(s, res))
+        except np.linalg.LinAlgError:
+            return math.inf
 
 
 class VisionFrontEnd:
@@ -649,12 +682,29 @@ class VisionFrontEnd:
             raise InputError(f"image: {shape[1]}x{shape[0]} px, camera_info says {self.width}x{self.height}")
         return frame if isinstance(image, ColourFrame) else ColourFrame(pixels, self.config.shoes.bins)
 
-    def detect(self, image: object) -> ShoeDetection | None:
+    def detect(self, image: object, look_place: object | None = None) -> ShoeDetection | None:
         """The target's shoes in ``image`` (Image, CompressedImage, (H, W, 3) uint8 BGR or its :meth:`frame`), or
-        None."""
+        None. ``look_place``: the exposure looks' place test (``detect_shoes``'s; :meth:`push` makes it from a
+        :class:`TargetPlace`)."""
         self._envelopes.clear()
         return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair,
-                            self._both, self._shoe_box, self._shoe_area)
+                            self._both, self._shoe_box, self._shoe_area, look_place)
+
+    def _look_place(self, place: TargetPlace, laser_pose_world: Pose2D, direction: float | None):  # noqa: ANN202
+        """The exposure looks' place test (``ShoeConfig.exposure_place``): a look's pair is taken only when its Z_C
+        (as :meth:`push` makes it before the track heading and the partial-shoe terms: the same walking direction,
+        the unknown-yaw spread without one) falls inside ``place``'s gate."""
+        cfg = self.config
+
+        def inside(det: ShoeDetection) -> bool:
+            z, cov, _ = self._z_covariance_axes(det.t1, det.t2, direction)
+            if not np.all(np.isfinite(z)) or not np.all(np.isfinite(cov)):
+                return False
+            if direction is None and cfg.unknown_yaw == "spread":
+                cov = cov + self.unknown_yaw_covariance(det.t1, det.t2, z)
+            return place.d2(laser_pose_world, z, cov) <= place.gate_chi2
+
+        return inside
 
     def push(
         self,
@@ -663,6 +713,7 @@ class VisionFrontEnd:
         stamp_ns: int | None = None,
         walking_direction_world: float | None = None,
         walking_tracks_world: ArrayLike | None = None,
+        target_place_world: TargetPlace | None = None,
     ) -> list[Detection]:
         """Camera detections (0 or 1) of the target in one image.
 
@@ -680,15 +731,13 @@ class VisionFrontEnd:
         used. The stamp is the image's (or ``stamp_ns``). Nothing is returned when no shoe is found, only one shoe
         region is kept (``require_two_shoes``), or T¹, T² do not meet the floor. With
         ``partial_shoe="hidden_depth"`` (the default) a part-hidden shoe moves Z_C and widens its covariance
-        (:meth:`_partial_shoe`).
+        (:meth:`_partial_shoe`). ``target_place_world``: the tracker's target predicted to the image's stamp
+        (:class:`TargetPlace`, in the frame of ``laser_pose_world``); the exposure looks run only with it (and
+        ``laser_pose_world``) and take only a pair inside its gate (``ShoeConfig.exposure_place``).
         """
         cfg = self.config
         stamp = _stamp_of(image, stamp_ns)
-        det = self.detect(image)
-        self.last = det
-        if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):
-            return []
-        direction = None  # the walking direction in base_link [rad]
+        direction = None  # the walking direction in base_link [rad]; it does not depend on this image's shoes
         source = None
         if cfg.shoe_yaw_from == "walking_direction" and laser_pose_world is not None:
             base_yaw = laser_pose_world.theta - self.laser_in_base.theta
@@ -699,6 +748,13 @@ class VisionFrontEnd:
                 direction = float(wrap_angle(world - base_yaw))
             else:
                 source = None
+        look_place = None
+        if target_place_world is not None and laser_pose_world is not None and cfg.shoes.exposure_gains:
+            look_place = self._look_place(target_place_world, laser_pose_world, direction)
+        det = self.detect(image, look_place)
+        self.last = det
+        if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):
+            return []
         z, cov, axes = self._z_covariance_axes(det.t1, det.t2, direction)
         if (walking_tracks_world is not None and walking_direction_world is None and laser_pose_world is not None
                 and cfg.shoe_yaw_from == "walking_direction" and np.all(np.isfinite(z))

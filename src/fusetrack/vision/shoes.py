@@ -168,6 +168,12 @@ class ShoeConfig(BaseModel):
     # detections without a look on the dev set (Round 8, 2924 detections: 5th / 50th / 90th / 95th percentile 0.20
     # / 0.40 / 0.52 / 0.55); the looks' pairs on the second person at D_B >= 0.3 there: 0.49-0.68. None: off [-].
     exposure_max_box_distance: float | None = Field(0.52, gt=0, le=1)
+    # ... and (Round 9) a look's pair is taken only where the caller's place test accepts it (detect_shoes'
+    # look_place: the vision front end's, its Z_C inside the kinematic gate of the tracker's target predicted to
+    # the image's stamp); without a place test (no target yet, or a caller that has none) no look runs. The looks
+    # search hardest where the target is not found, often where he is not in view; a look-alike there is far from
+    # where the target can be. False: Round 8, a look's pair anywhere in the image.
+    exposure_place: bool = True
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
@@ -625,6 +631,7 @@ def detect_shoes(
     both: Callable[[ShoeRegion], bool] | None = None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
     shoe_area: Callable[[ShoeRegion], float] | None = None,
+    look_place: Callable[[ShoeDetection], bool] | None = None,
 ) -> ShoeDetection | None:
     """The target's shoes in a BGR image (H, W, 3) uint8, or None when no candidate is kept.
 
@@ -635,7 +642,9 @@ def detect_shoes(
     one shoe can be at its contact); it sets :attr:`ShoeDetection.merged`. ``shoe_box`` an optional map of a
     region to the image box (u0, v0, width, height) [px] a shoe at its floor contact fills (``ShoeConfig.whole_shoe``);
     ``shoe_area`` an optional map of a region to the largest image area [px] a shoe at its contact can have (the shape
-    prior's envelope; ``ShoeConfig.pair_colour_min_fill``).
+    prior's envelope; ``ShoeConfig.pair_colour_min_fill``). ``look_place`` an optional test of an exposure look's
+    pair by its place (the front end's: its Z_C within the kinematic gate of the tracker's target prediction);
+    with ``ShoeConfig.exposure_place`` the looks run only when it is given, and take only pairs it accepts.
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
@@ -667,7 +676,7 @@ def detect_shoes(
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
     if (cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
-            and _has_value_bins(reference)):
+            and (look_place is not None or not cfg.exposure_place) and _has_value_bins(reference)):
         # no pair at this exposure: the image under other exposures (the value bins move), the most confident pair;
         # an H-S reference (the paper's, the plain look's) sees no exposure (hue and saturation do not move)
         plain = _without_exposure_looks(cfg)
@@ -681,6 +690,8 @@ def detect_shoes(
                 det = _with_box_distances(det, look, reference, cfg.local_margin)
                 if _pooled_box_distance(det.regions) > cfg.exposure_max_box_distance:
                     continue  # matches the whole reference worse than the target's own pairs mostly do
+            if look_place is not None and not look_place(det):
+                continue  # not where the target can be (ShoeConfig.exposure_place)
             if best is None or det.confidence > best.confidence:
                 best = replace(det, exposure_gain=float(gain))
         if best is not None:
