@@ -583,7 +583,7 @@ def _camera_step(
                                        cam.setup.vision_config)
             colours = candidate.frame(pixels)  # bin codes only: the same for any reference of these bins
             walking = walking_tracks(tracker, frame.stamp_ns, candidate.config)
-            place = target_place(tracker, frame.stamp_ns)
+            place = target_place(tracker, frame.stamp_ns) if _looks(candidate) else None
             dets = candidate.push(colours, laser_pose, frame.stamp_ns, walking_tracks_world=walking,
                                   target_place_world=place)
             agreeing = [d for d in dets if _distance_to(d, laser_pose, target.position) <= AGREE_M]
@@ -618,7 +618,7 @@ def _camera_step(
             colours = vision.frame(pixels)  # type: ignore[attr-defined]
             dets = vision.push(colours, laser_pose, frame.stamp_ns,  # type: ignore[attr-defined]
                                walking_tracks_world=walking_tracks(tracker, frame.stamp_ns, vision.config),  # type: ignore[attr-defined]
-                               target_place_world=target_place(tracker, frame.stamp_ns))
+                               target_place_world=target_place(tracker, frame.stamp_ns) if _looks(vision) else None)
         colour = vision.colour_evidence(colours, world_T_camera) if tracker.config.use_colour else None  # type: ignore[attr-defined]
     except InputError as exc:
         _skip_frame(cam, frame, str(exc))
@@ -649,6 +649,12 @@ def walking_tracks(tracker: object, stamp_ns: int, vision_config: object) -> NDA
     if fn is None:
         return None
     return fn(stamp_ns, float(vision_config.walking_min_speed_mps))  # type: ignore[attr-defined]
+
+
+def _looks(vision: object) -> bool:
+    """Whether the vision front end has exposure looks (``ShoeConfig.exposure_gains``): only then is the place cue
+    made."""
+    return bool(vision.config.shoes.exposure_gains)  # type: ignore[attr-defined]
 
 
 def target_place(tracker: object, stamp_ns: int) -> TargetPlace | None:
