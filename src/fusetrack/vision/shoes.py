@@ -162,7 +162,7 @@ class ShoeConfig(BaseModel):
     # with EXPOSURE_LOOKS (config: shoes.exposure_gains: [1.6, 0.7]) where recall matters more than who is followed.
     # Still off with the place cue (exposure_place, Round 9): the cue is the tracker's own target, so once the
     # track has slid onto the other person the looks find his shoes inside its gate and hold it there (dev seed
-    # 27: 29 -> 114 scans on B; docs/vision.md § Round 9).
+    # 27: 29 -> 114 scans on B, fresh seed 32: 8 -> 41; docs/vision.md § Round 9).
     exposure_gains: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = ()
     # ... and a look's pair must match the whole reference as well as the target's own pairs found without a look
     # mostly do: its two regions' box distances (ShoeRegion.box_distance, in the look's image), area-weighted, at
