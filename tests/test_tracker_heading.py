@@ -161,9 +161,9 @@ def test_the_pipeline_gives_the_front_end_the_trackers_walking_tracks(monkeypatc
     push = frontend.VisionFrontEnd.push
 
     def recording(self, image, laser_pose_world=None, stamp_ns=None, walking_direction_world=None,  # noqa: ANN001, ANN202
-                  walking_tracks_world=None):
+                  walking_tracks_world=None, **more):
         given.append(walking_tracks_world)
-        return push(self, image, laser_pose_world, stamp_ns, walking_direction_world, walking_tracks_world)
+        return push(self, image, laser_pose_world, stamp_ns, walking_direction_world, walking_tracks_world, **more)
 
     monkeypatch.setattr(frontend.VisionFrontEnd, "push", recording)
     for mode in ("gaps", "off"):
