@@ -56,7 +56,8 @@ def map_log(
     root = config or default_config("paper")
     map_config = map_config or root.map
     stats: dict = {"skipped_scans": 0}
-    keyframes = KeyframeLog()
+    # the keyframes' scans are kept only for loop closure (memory grows with the distance driven)
+    keyframes = KeyframeLog() if root.loop_closure.enabled else None
     n_scans = 0
     first_ns = last_ns = None
     interrupted = None
@@ -74,8 +75,9 @@ def map_log(
                 for step in run:
                     n_scans += 1
                     loc_step = step.localisation
-                    keyframes.add(step.scan, loc_step.pose, loc_step.used, loc_step.keyframe,
-                                  ~step.moving_mask if step.motion_known else None)
+                    if keyframes is not None:
+                        keyframes.add(step.scan, loc_step.pose, loc_step.used, loc_step.keyframe,
+                                      ~step.moving_mask if step.motion_known else None)
                     first_ns = step.stamp_ns if first_ns is None else first_ns
                     last_ns = step.stamp_ns
                     if bar is not None:
@@ -92,7 +94,7 @@ def map_log(
         raise InputError(f"{path}: fewer than two usable scans on {scan_topic}; nothing to map")
     loc = front_end.localiser
     loops = None
-    if root.loop_closure.enabled and interrupted is None:
+    if keyframes is not None and interrupted is None:
         loops = close_loops(keyframes, root.loop_closure, root.scan_matching)
         if loops.loops:
             # the localiser's last scan has no front-end step yet (one scan of lag): it moves with the last keyframe

@@ -22,7 +22,6 @@ optimum to 12 digits, and that optimum a fixed point here.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusetrack.errors import InputError
+from fusetrack.geometry.se2 import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ def _errors(graph: PoseGraph, poses: NDArray[np.float64]) -> tuple[NDArray[np.fl
     cz, sz = np.cos(z[:, 2]), np.sin(z[:, 2])
     ex = cz * (lx - z[:, 0]) + sz * (ly - z[:, 1])
     ey = -sz * (lx - z[:, 0]) + cz * (ly - z[:, 1])
-    et = np.mod(pj[:, 2] - pi[:, 2] - z[:, 2] + math.pi, 2.0 * math.pi) - math.pi
+    et = np.asarray(wrap_angle(pj[:, 2] - pi[:, 2] - z[:, 2]))
     return np.column_stack([ex, ey, et]), (c, s, dx, dy, cz, sz)
 
 
@@ -153,9 +153,9 @@ def _jacobian_blocks(graph: PoseGraph, poses: NDArray[np.float64]) -> tuple[NDAr
 
 
 def _normal_equations(graph: PoseGraph, poses: NDArray[np.float64], weights: NDArray[np.float64],
-                      fixed: int) -> tuple[object, NDArray[np.float64], float]:
-    """H = Jᵀ W Ω J (sparse, 3n × 3n with the fixed node's rows and columns left out), g = Jᵀ W Ω e and the
-    weighted χ² at ``poses``."""
+                      fixed: int) -> tuple[object, NDArray[np.float64]]:
+    """H = Jᵀ W Ω J (sparse, 3n × 3n with the fixed node's rows and columns left out) and g = Jᵀ W Ω e at
+    ``poses``."""
     from scipy.sparse import coo_matrix
 
     e, ji, jj = _jacobian_blocks(graph, poses)
@@ -180,7 +180,7 @@ def _normal_equations(graph: PoseGraph, poses: NDArray[np.float64], weights: NDA
     keep = np.ones(3 * n, dtype=bool)
     keep[3 * fixed : 3 * fixed + 3] = False
     h = h.tocsr()[keep][:, keep]
-    return h, g[keep], float(np.einsum("mi,mi->", e, oe))
+    return h, g[keep]
 
 
 def _robust_weights(graph: PoseGraph, poses: NDArray[np.float64], kernel_chi2: float) -> NDArray[np.float64]:
@@ -237,7 +237,7 @@ def optimise(
     while iterations < max_iterations:
         iterations += 1
         weights = _robust_weights(graph, poses, kernel_chi2)
-        h, g, _ = _normal_equations(graph, poses, weights, fixed)
+        h, g = _normal_equations(graph, poses, weights, fixed)
         if lam is None:
             lam = 1e-5 * float(h.diagonal().max())
         accepted = False
@@ -249,7 +249,7 @@ def optimise(
                 continue
             trial = poses.copy()
             trial.reshape(-1)[keep] += step
-            trial[:, 2] = np.mod(trial[:, 2] + math.pi, 2.0 * math.pi) - math.pi
+            trial[:, 2] = wrap_angle(trial[:, 2])
             trial_cost = _weighted_cost(graph, trial, kernel_chi2)
             predicted = float(step @ (lam * step - g))  # the linear model's fall of Σ w eᵀΩe
             if np.isfinite(trial_cost) and trial_cost < cost and predicted > 0.0:
