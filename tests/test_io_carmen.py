@@ -187,6 +187,18 @@ def test_old_layout_without_logger_stamp(tmp_path: Path) -> None:
     assert np.array_equal(msgs[0].data.ranges, [1.0, 2.0, 3.0])
 
 
+def test_non_finite_ranges_are_readings_not_errors(tmp_path: Path) -> None:
+    """A driver's NaN or Inf printed into the range fields (REP 117: +inf no return, NaN and -inf no reading)
+    is read as one; the same text in a pose field is a malformed line, named by file and line."""
+    lines = ["FLASER 5 1.0 nan inf -inf 2.5 0 0 0 0 0 0 12.5 h 12.5"]
+    scan = next(m.data for m in CarmenReader(_write(tmp_path / "nan.log", lines)).messages(["/scan"]))
+    assert scan.ranges[0] == 1.0 and scan.ranges[4] == 2.5
+    assert np.isnan(scan.ranges[1]) and np.isposinf(scan.ranges[2]) and np.isnan(scan.ranges[3])
+    bad_pose = _write(tmp_path / "nanpose.log", ["FLASER 2 1.0 2.0 0 nan 0 0 0 0 12.5 h 12.5", *lines])
+    with pytest.raises(InputError, match=r"nanpose\.log:1: non-finite value"):
+        list(CarmenReader(bad_pose).messages())
+
+
 def test_flaser_angle_table() -> None:
     assert flaser_angles(181) == (-math.pi / 2, math.pi / 180)
     assert flaser_angles(180) == (-math.pi / 2, math.pi / 180)  # CARMEN: 179°, last beam ignored

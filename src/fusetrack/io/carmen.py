@@ -32,7 +32,10 @@ both FLASER poses hold that estimate. It is the laser's pose, not base_link's.
 
 Ranges follow REP 117: a reading ``>= max_range`` (CARMEN's "no return": 81.91 m in the MIT
 logs, 81.83 m in the Intel log; FLASER's max range is CARMEN's own guess, 80 m) becomes ``+Inf``,
-a reading ``<= 0`` ``NaN``. ``range_min`` is 0. CARMEN gives no covariance: Odometry's is zeros.
+a reading ``<= 0`` ``NaN``; a range field reading ``nan`` or ``inf`` (C's ``printf`` of a driver's non-finite
+value) is taken the same way, NaN and ``-inf`` as NaN, ``inf`` as +Inf (a remission field's is kept as it reads:
+intensities carry no geometry); a non-finite value anywhere else (a pose, a stamp, the scan's geometry) is a
+malformed line. ``range_min`` is 0. CARMEN gives no covariance: Odometry's is zeros.
 
 Time: ``Message.stamp_ns`` is the logger time stamp, the payload's ``stamp_ns`` the IPC time
 stamp (the sensor's), both seconds → ns. Messages come in log-time order: records within 1 s of
@@ -325,7 +328,7 @@ class CarmenReader(Reader):
     ) -> Message:
         r = ranges.astype(np.float32)
         r[ranges >= max_range] = np.inf  # REP 117: no return within range_max
-        r[ranges <= 0.0] = np.nan  # not a distance at all
+        r[(ranges <= 0.0) | np.isnan(ranges)] = np.nan  # not a distance at all (−inf too; a ``nan`` field stays NaN)
         intensities = remissions.astype(np.float32) if remissions.size == ranges.size else np.zeros(0, np.float32)
         scan = LaserScan(ipc_ns, self.laser_frame, start, inc, 0.0, max_range, r, intensities)
         return Message(topic, log_ns, scan, KIND_LASER_SCAN)
@@ -343,10 +346,11 @@ class CarmenReader(Reader):
     def _parse_flaser(self, tok: list[str], ipc_ns: int, log_ns: int) -> list[Message]:
         n = _count(tok, 1, "beam count")
         _expect(tok, n + 11, f"FLASER with {n} beams")
-        values = _floats(tok[2 : n + 8])
+        ranges = _floats(tok[2 : n + 2], ranges=True)
+        poses = _floats(tok[n + 2 : n + 8])
         start, inc = flaser_angles(n)
-        scan = self._scan(SCAN_TOPIC, ipc_ns, log_ns, start, inc, self.max_range, values[:n], np.zeros(0))
-        return [scan, *self._poses(ipc_ns, log_ns, values[n : n + 3], values[n + 3 : n + 6], math.nan, math.nan)]
+        scan = self._scan(SCAN_TOPIC, ipc_ns, log_ns, start, inc, self.max_range, ranges, np.zeros(0))
+        return [scan, *self._poses(ipc_ns, log_ns, poses[0:3], poses[3:6], math.nan, math.nan)]
 
     def _laser_config(self, tok: list[str], name: str, tail: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Config (6,), ranges (n,), remissions (m,) of a RAWLASER/ROBOTLASER line; ``tail`` fields follow."""
@@ -358,7 +362,7 @@ class CarmenReader(Reader):
             raise _LineError(f"{name} ends before its remission count")
         _expect(tok, n + m + 10 + tail + 3, f"{name} with {n} beams and {m} remissions")
         config = _floats(tok[2:8])  # start, fov, res, max_range, accuracy, remission_mode
-        return config, _floats(tok[9 : 9 + n]), _floats(tok[10 + n : 10 + n + m])
+        return config, _floats(tok[9 : 9 + n], ranges=True), _floats(tok[10 + n : 10 + n + m], ranges=True)
 
     def _parse_robotlaser(self, tok: list[str], ipc_ns: int, log_ns: int) -> list[Message]:
         config, ranges, rem = self._laser_config(tok, "ROBOTLASER1", 11)
@@ -459,13 +463,15 @@ def _expect(tok: list[str], length: int, what: str) -> None:
         raise _LineError(f"{what} needs {need} fields{layout}, the line has {len(tok)}")
 
 
-def _floats(tok: list[str]) -> np.ndarray:
+def _floats(tok: list[str], ranges: bool = False) -> np.ndarray:
+    """The fields as float64; ``ranges``: a block of ranges or remissions, where ``nan`` and ``inf`` are readings
+    (``_scan`` maps them as REP 117 does: NaN and −inf to NaN, +inf to +Inf), elsewhere non-finite is an error."""
     try:
         values = np.array(tok, dtype=np.float64)
     except ValueError:
         bad = next((t for t in tok if not _is_float(t)), tok[0] if tok else "")
         raise _LineError(f"not a number: {bad!r}") from None
-    if not np.all(np.isfinite(values)):
+    if not ranges and not np.all(np.isfinite(values)):
         raise _LineError("non-finite value in a numeric field")
     return values
 
