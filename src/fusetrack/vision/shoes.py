@@ -38,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from fusetrack.errors import InputError
 from fusetrack.vision.colour import (
     DEFAULT_BINS,
+    VALUE_BINS,
     ColourFrame,
     bhattacharyya,
     bhattacharyya_to,
@@ -177,6 +178,30 @@ class ShoeConfig(BaseModel):
     # search hardest where the target is not found, often where he is not in view; a look-alike there is far from
     # where the target can be. False: Round 8, a look's pair anywhere in the image.
     exposure_place: bool = True
+    # Local contrast (Round 10, light shoes; vision.shoe_edges): when neither the image's colour model nor the local
+    # background gives a pair, look again at the pixels of the reference's own colours that stand out from the floor
+    # around them, through the local background's tests and the pair choice. A grey or white shoe against grey
+    # tiles, a light floor and white walls: the image's histogram has its colours. Dev set (docs/vision.md § Round
+    # 10), off -> on: light recall / precision 0.742 / 0.953 -> 0.916 / 0.936; old held out 0.415 / 0.939 ->
+    # 0.779 / 0.904; the second person at D_B >= 0.3 rejected less often on the close-to-the-trousers passes
+    # (dev 122 -> 118 of 139 frames), so off by default. False: off.
+    contrast_fallback: bool = False
+    # ... the local floor: the median of V and of S over a square this wide around each pixel (about 2 shoes at
+    # 1.5 m; dev light recall 0.885 at 96) [px]
+    contrast_window_px: int = Field(64, ge=8)
+    # ... a pixel stands out when its V or S is at least this far from the local floor's (dev: 0.878 at 20, 0.898
+    # at 40) [grey levels, 0-255]
+    contrast_min_diff: int = Field(30, ge=1, le=255)
+    # ... and has the reference's colours: its back-projection at least this share of the fullest bin (0.35:
+    # light recall 0.848, precision 0.917 on dev: the shoe's shading bins are lost) [-]
+    contrast_reference_level: float = Field(0.2, gt=0, le=1)
+    # ... only for references with at least this share in the light value bins (V >= 64, unsaturated: grey, white,
+    # off-white; vision.shoes.light_share): the cue is for those. Dev references: grey / white / off-white 0.71-1.0,
+    # dark 0-0.29, coloured 0-0.27; on for dark ones it took the other person's shoes (rejected 0.942 -> 0.851) [-]
+    contrast_min_light_share: float = Field(0.5, ge=0, le=1)
+    # ... the contrast map's opening and closing kernel (wider than morph_kernel_px: tile grout and carpet lines
+    # 3-4 px wide would join the shoes to a floor-wide net; dev light recall 0.911 at 5, 0.888 at 7) [px]
+    contrast_open_px: int = Field(5, ge=1)
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
@@ -282,18 +307,22 @@ def _find(
     accept: Callable[[ShoeRegion], bool] | None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
     force_local: bool = False,
+    contrast: bool = False,
 ) -> tuple[list[ShoeRegion], NDArray[np.float64], float, ColourFrame]:
     """:func:`find_candidates`, plus the reference part the image can show (sum 1), its colour confidence and the
     image's :class:`~fusetrack.vision.colour.ColourFrame`. ``force_local``: the local background whatever the
-    confidence (``ShoeConfig.local_fallback``)."""
+    confidence (``ShoeConfig.local_fallback``); ``contrast``: the local background's tests on the local-contrast map
+    of :mod:`fusetrack.vision.shoe_edges` (``ShoeConfig.contrast_fallback``)."""
     import cv2
 
     frame = colour_frame(image, cfg.bins)
     reference = check_reference(reference, cfg.bins)
     value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
     table, level, confidence = likelihood_table(frame, reference, cfg)
-    local = (force_local or confidence < cfg.min_confidence) and cfg.local_max_share < 1.0
-    if local:
+    local = (force_local or contrast or confidence < cfg.min_confidence) and cfg.local_max_share < 1.0
+    if contrast:
+        table, level = reference / reference.max(), cfg.contrast_reference_level
+    elif local:
         # the colours are not distinctive in the image as a whole: the reference alone, and each region's own
         # surroundings (_local_share) as its background
         table, level = reference / reference.max(), cfg.backproject_threshold
@@ -302,7 +331,14 @@ def _find(
     seen = np.where(table >= level, reference, 0.0)
     target = seen if seen.sum() > 0 else reference
     distance_to_target = bhattacharyya_to(target)
-    binary = _clean(frame.at_least(table, level - 1e-6), cfg.morph_kernel_px)
+    binary = frame.at_least(table, level - 1e-6)
+    if contrast:
+        from fusetrack.vision.shoe_edges import contrast_map
+
+        binary &= contrast_map(frame, cfg.contrast_window_px, cfg.contrast_min_diff)
+        binary = _clean(binary, cfg.contrast_open_px)
+    else:
+        binary = _clean(binary, cfg.morph_kernel_px)
     whole: Callable[[int, int, int, int], NDArray[np.float32]] | None = None  # for the whole-shoe test
     distance_to_whole = bhattacharyya_to(reference)
     # Regions: the outer contours of the binary map (8-connected; cv2.findContours is ~10x faster than labelling
@@ -613,6 +649,15 @@ def _has_value_bins(reference: ArrayLike) -> bool:
     return len(shape) == 2 and shape[0] == shape[1] + 1
 
 
+def light_share(reference: ArrayLike) -> float:
+    """The share [0, 1] of a value-bin reference (m + 1, m) in its value bins above the darkest (V ≥ 64, or S in
+    the lowest bin, and not dark: grey, white and off-white); 0 for an H-S reference."""
+    ref = np.asarray(reference, dtype=np.float64)
+    if not _has_value_bins(ref) or ref.sum() <= 0:
+        return 0.0
+    return float(ref[-1, 1:VALUE_BINS].sum() / ref.sum())
+
+
 def _without_exposure_looks(cfg: ShoeConfig) -> ShoeConfig:
     """The setting of one exposure look: ``cfg`` with ``exposure_gains`` empty and the local background off (made
     once per setting)."""
@@ -676,6 +721,14 @@ def detect_shoes(
         # no pair from the image's own colour model: the local background's (each region against its surroundings)
         alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, force_local=True)
         alt_kept = _choose([r for r in alt if r.kept], pair)
+        if len(alt_kept) == 2:
+            candidates, seen, kept = alt, alt_seen, alt_kept
+    if (cfg.contrast_fallback and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
+            and _has_value_bins(reference) and light_share(reference) >= cfg.contrast_min_light_share):
+        # still no pair: the reference's colours that stand out from the floor around them (vision.shoe_edges)
+        alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, contrast=True)
+        # the pair as the image's own colour model chooses it (by its boxes' whole colour, pair_colour_margin)
+        alt_kept = _choose([r for r in alt if r.kept], pair, cfg.pair_colour_margin, box_distance, reliable)
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
     if (cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0]))

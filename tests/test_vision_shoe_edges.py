@@ -1,0 +1,108 @@
+"""The local-contrast cue for light shoes (``vision.shoe_edges``, ``ShoeConfig.contrast_fallback``; Round 10 of
+issue 10, docs/vision.md): synthetic images with closed-form answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fusetrack.vision.colour import ColourFrame, reference_from_regions
+from fusetrack.vision.shoe_edges import contrast_map, local_floor
+from fusetrack.vision.shoes import ShoeConfig, detect_shoes, light_share
+
+FLOOR, UPPER, SOLE, DARK = (170, 170, 170), (100, 100, 100), (185, 185, 185), (20, 20, 20)
+SHOES = [(200, 300, 40, 30), (300, 310, 40, 30)]  # (u0, v0, w, h) of the two grey uppers [px]
+
+
+def patch(bgr: tuple[int, int, int], n: int = 16, rows: int | None = None) -> np.ndarray:
+    out = np.empty((rows or n, n, 3), np.uint8)
+    out[:] = bgr
+    return out
+
+
+def grey_shoes_on_grey_tiles() -> np.ndarray:
+    """A light grey floor (170) under a grey wall (100, rows 0-149) of the shoes' own upper grey; two shoes, a grey
+    upper (100) and a light sole (185, 4 px) of nearly the floor's grey, at :data:`SHOES`."""
+    img = np.empty((480, 640, 3), np.uint8)
+    img[:] = FLOOR
+    img[:150] = UPPER
+    for u0, v0, w, h in SHOES:
+        img[v0 : v0 + h, u0 : u0 + w] = UPPER
+        img[v0 + h : v0 + h + 4, u0 : u0 + w] = SOLE
+    return img
+
+
+@pytest.fixture(scope="module")
+def grey_ref() -> np.ndarray:
+    """70 % upper, 30 % sole: the value bins 1 (V 64-127) and 2 (128-191)."""
+    return reference_from_regions([patch(UPPER, 16, 14), patch(SOLE, 16, 6)], value=True)
+
+
+def test_the_local_floor_is_the_floors_value_beside_a_small_object() -> None:
+    """A floor at 170 with a 24 × 24 px block at 100: in a 64 px window the block is at most 24² / 64² = 14 % of the
+    pixels, so the median is the floor's 170 everywhere, on the block too (a mean would be pulled to ≥ 160)."""
+    v = np.full((240, 320), 170, np.uint8)
+    v[100:124, 150:174] = 100
+    floor = local_floor(v, 64)
+    assert np.all(floor == 170)
+
+
+def test_contrast_map_is_the_object_not_the_floor(grey_ref: np.ndarray) -> None:
+    """On :func:`grey_shoes_on_grey_tiles` the uppers differ from the floor by 70 grey levels (≥ 30): in the map;
+    the soles by 15 (< 30) and the open floor by 0: not in it; the wall far from the floor is its own median (no
+    contrast)."""
+    frame = ColourFrame(grey_shoes_on_grey_tiles(), 8)
+    hit = contrast_map(frame, 64, 30)
+    for u0, v0, w, h in SHOES:
+        assert np.all(hit[v0 + 2 : v0 + h - 2, u0 + 2 : u0 + w - 2] == 1)  # the interior (the corners blur)
+        assert not np.any(hit[v0 + h + 1 : v0 + h + 4, u0 + 4 : u0 + w - 4])  # the sole
+    assert not np.any(hit[400:, :]) and not np.any(hit[:100, :])
+
+
+def test_light_share_closed_form(grey_ref: np.ndarray) -> None:
+    """The grey reference is all in the value bins above the darkest: 1. A black shoe with a 30 % grey sole: 0.3;
+    an H-S reference (no value bins): 0."""
+    assert light_share(grey_ref) == pytest.approx(1.0)
+    dark = reference_from_regions([patch(DARK, 16, 14), patch(UPPER, 16, 6)], value=True)
+    assert light_share(dark) == pytest.approx(0.3)
+    assert light_share(reference_from_regions([patch(UPPER)])) == 0.0
+
+
+def test_contrast_fallback_finds_grey_shoes_whose_colours_the_floor_and_walls_have(grey_ref: np.ndarray) -> None:
+    """Neither colour model finds the shoes of :func:`grey_shoes_on_grey_tiles`: the image's histogram is the wall's
+    upper grey and the floor's sole grey (colour confidence below 0.25), and the reference alone has the floor's
+    bin (the local background: one region, the floor). The contrast cue finds both uppers at their drawn boxes; the
+    pooled upper pixels (all in bin 1) against the reference's shown part (0.7 / 0.3): D_B = sqrt(1 − sqrt(0.7))."""
+    img = grey_shoes_on_grey_tiles()
+    inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
+    off = detect_shoes(img, grey_ref, ShoeConfig(), accept=inside)
+    assert off is None or len(off.regions) < 2
+    det = detect_shoes(img, grey_ref, ShoeConfig(contrast_fallback=True), accept=inside)
+    assert det is not None and det.confidence < 0.25
+    assert sorted(r.bbox for r in det.regions) == SHOES
+    assert det.colour_distance == pytest.approx(math.sqrt(1.0 - math.sqrt(0.7)), abs=1e-6)
+
+
+def test_contrast_fallback_needs_a_light_value_bin_reference() -> None:
+    """The cue runs only for value-bin references mostly in the light value bins: an H-S reference (the plain look's)
+    and a dark one (light share 0.3 < 0.5) give the same detection with the cue on as off."""
+    img = grey_shoes_on_grey_tiles()
+    inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731
+    for ref in (
+        reference_from_regions([patch(UPPER, 16, 14), patch(SOLE, 16, 6)]),
+        reference_from_regions([patch(DARK, 16, 14), patch(UPPER, 16, 6)], value=True),
+    ):
+        a = detect_shoes(img, ref, ShoeConfig(), accept=inside)
+        b = detect_shoes(img, ref, ShoeConfig(contrast_fallback=True), accept=inside)
+        assert (a is None) == (b is None)
+        if a is not None and b is not None:
+            assert [r.bbox for r in a.regions] == [r.bbox for r in b.regions]
+
+
+def test_bad_frames_give_no_detection_with_the_cue_on(grey_ref: np.ndarray) -> None:
+    """All black, saturated (all white) and uniform grey frames: nothing stands out from the floor, no detection."""
+    for value in (0, 255, 170):
+        img = np.full((480, 640, 3), value, np.uint8)
+        assert detect_shoes(img, grey_ref, ShoeConfig(contrast_fallback=True)) is None
