@@ -106,3 +106,21 @@ def test_bad_frames_give_no_detection_with_the_cue_on(grey_ref: np.ndarray) -> N
     for value in (0, 255, 170):
         img = np.full((480, 640, 3), value, np.uint8)
         assert detect_shoes(img, grey_ref, ShoeConfig(contrast_fallback=True)) is None
+
+
+def test_a_strip_lower_than_a_shoe_is_not_a_shoe(grey_ref: np.ndarray) -> None:
+    """``contrast_min_height``: with the shoe box of a 40 px high envelope at every contact (a stand-in for the front
+    end's shape prior), a 30 px upper (≥ 0.3 · 40 = 12) is a shoe and a 6 px strip of its grey (a sole, a hem) is
+    not: one region, no pair. At 0 both are kept."""
+    img = grey_shoes_on_grey_tiles()
+    u0, v0, w, h = SHOES[1]
+    img[v0 : v0 + h + 4, u0 : u0 + w] = FLOOR
+    img[v0 + h - 6 : v0 + h, u0 : u0 + w] = UPPER  # the second shoe now a 6 px strip
+    inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731
+    box = lambda r: (r.bbox[0], r.bbox[1] + r.bbox[3] - 40, r.bbox[2], 40)  # noqa: E731
+    det = detect_shoes(img, grey_ref, ShoeConfig(contrast_fallback=True), accept=inside, shoe_box=box)
+    assert det is None or len(det.regions) < 2
+    both = detect_shoes(
+        img, grey_ref, ShoeConfig(contrast_fallback=True, contrast_min_height=0.0), accept=inside, shoe_box=box
+    )
+    assert both is not None and sorted(r.bbox for r in both.regions) == [SHOES[0], (u0, v0 + h - 6, w, 6)]

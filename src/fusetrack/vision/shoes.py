@@ -182,9 +182,10 @@ class ShoeConfig(BaseModel):
     # background gives a pair, look again at the pixels of the reference's own colours that stand out from the floor
     # around them, through the local background's tests and the pair choice. A grey or white shoe against grey
     # tiles, a light floor and white walls: the image's histogram has its colours. Dev set (docs/vision.md § Round
-    # 10), off -> on: light recall / precision 0.742 / 0.953 -> 0.916 / 0.936; old held out 0.415 / 0.939 ->
-    # 0.779 / 0.904; the second person at D_B >= 0.3 rejected less often on the close-to-the-trousers passes
-    # (dev 122 -> 118 of 139 frames), so off by default. False: off.
+    # 10, front end alone), off -> on: light recall / precision 0.742 / 0.953 -> 0.890 / 0.937; old held out
+    # 0.415 / 0.939 -> 0.704 / 0.896; new held out 0.741 / 0.970 -> 0.847 / 0.958; the second person at D_B >= 0.3
+    # rejected as often on dev and the new held-out set, one frame less on the old (95 of 102, close to the
+    # trousers); light precision falls below 0.95 on dev: off by default. False: off.
     contrast_fallback: bool = False
     # ... the local floor: the median of V and of S over a square this wide around each pixel (about 2 shoes at
     # 1.5 m; dev light recall 0.885 at 96) [px]
@@ -202,6 +203,12 @@ class ShoeConfig(BaseModel):
     # ... the contrast map's opening and closing kernel (wider than morph_kernel_px: tile grout and carpet lines
     # 3-4 px wide would join the shoes to a floor-wide net; dev light recall 0.911 at 5, 0.888 at 7) [px]
     contrast_open_px: int = Field(5, ge=1)
+    # ... and a region of the cue at least this share of the envelope's height at its contact (the caller's
+    # shoe_box): the other person's white sole under a dark upper, or a trouser hem, stands out from the floor as
+    # much as a shoe, as a strip a quarter of a shoe high. Dev, the close-to-the-trousers passes' second person at
+    # D_B >= 0.3: rejected 118 of 139 frames at 0, 122 (as with the cue off) from 0.25; light recall 0.916 at 0,
+    # 0.897 at 0.25, 0.890 at 0.3, 0.816 at 0.4 [-]
+    contrast_min_height: float = Field(0.3, ge=0, le=1)
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
@@ -374,6 +381,9 @@ def _find(
         if kept and local:
             kept = area >= cfg.local_min_fill * w * h and \
                 _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
+        if kept and contrast and shoe_box is not None:
+            # a shoe, not a strip of one: a sole or a trouser hem stands out from the floor as much as a shoe
+            kept = h >= cfg.contrast_min_height * shoe_box(region)[3]
         # the region as made above when nothing was added to it (most candidates: not kept, no whole-shoe test)
         out.append(region if not kept and whole_dist is None else
                    ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
