@@ -13,6 +13,7 @@ from fusetrack.vision.shoe_edges import contrast_map, local_floor
 from fusetrack.vision.shoes import ShoeConfig, detect_shoes, light_share
 
 FLOOR, UPPER, SOLE, DARK = (170, 170, 170), (100, 100, 100), (185, 185, 185), (20, 20, 20)
+TROUSERS = (110, 50, 20)  # BGR navy: saturated, not in the grey reference
 SHOES = [(200, 300, 40, 30), (300, 310, 40, 30)]  # (u0, v0, w, h) of the two grey uppers [px]
 
 
@@ -24,13 +25,15 @@ def patch(bgr: tuple[int, int, int], n: int = 16, rows: int | None = None) -> np
 
 def grey_shoes_on_grey_tiles() -> np.ndarray:
     """A light grey floor (170) under a grey wall (100, rows 0-149) of the shoes' own upper grey; two shoes, a grey
-    upper (100) and a light sole (185, 4 px) of nearly the floor's grey, at :data:`SHOES`."""
+    upper (100) and a light sole (185, 4 px) of nearly the floor's grey, at :data:`SHOES`, each under a navy
+    trouser leg (20 px wide, 80 px high) standing on its middle."""
     img = np.empty((480, 640, 3), np.uint8)
     img[:] = FLOOR
     img[:150] = UPPER
     for u0, v0, w, h in SHOES:
         img[v0 : v0 + h, u0 : u0 + w] = UPPER
         img[v0 + h : v0 + h + 4, u0 : u0 + w] = SOLE
+        img[v0 - 80 : v0, u0 + 10 : u0 + 30] = TROUSERS
     return img
 
 
@@ -74,15 +77,26 @@ def test_contrast_fallback_finds_grey_shoes_whose_colours_the_floor_and_walls_ha
     """Neither colour model finds the shoes of :func:`grey_shoes_on_grey_tiles`: the image's histogram is the wall's
     upper grey and the floor's sole grey (colour confidence below 0.25), and the reference alone has the floor's
     bin (the local background: one region, the floor). The contrast cue finds both uppers at their drawn boxes; the
-    pooled upper pixels (all in bin 1) against the reference's shown part (0.7 / 0.3): D_B = sqrt(1 − sqrt(0.7))."""
+    pooled upper pixels (all in bin 1) against the reference's shown part (0.7 / 0.3): D_B = sqrt(1 − sqrt(0.7)).
+    Without the legs the band above each upper is all floor, of the reference's sole grey (share 1 > 0.9): a wall's
+    foot, not a shoe (``contrast_max_above_share``); at 1 the test is off and they are found again."""
     img = grey_shoes_on_grey_tiles()
     inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
-    off = detect_shoes(img, grey_ref, ShoeConfig(), accept=inside)
+    off = detect_shoes(img, grey_ref, ShoeConfig(contrast_fallback=False), accept=inside)
     assert off is None or len(off.regions) < 2
     det = detect_shoes(img, grey_ref, ShoeConfig(contrast_fallback=True), accept=inside)
     assert det is not None and det.confidence < 0.25
     assert sorted(r.bbox for r in det.regions) == SHOES
     assert det.colour_distance == pytest.approx(math.sqrt(1.0 - math.sqrt(0.7)), abs=1e-6)
+    bare = grey_shoes_on_grey_tiles()
+    for u0, v0, _w, _h in SHOES:
+        bare[v0 - 80 : v0, u0 + 10 : u0 + 30] = FLOOR
+    walls = detect_shoes(bare, grey_ref, ShoeConfig(contrast_fallback=True), accept=inside)
+    assert walls is None or len(walls.regions) < 2
+    anywhere = detect_shoes(
+        bare, grey_ref, ShoeConfig(contrast_fallback=True, contrast_max_above_share=1.0), accept=inside
+    )
+    assert anywhere is not None and sorted(r.bbox for r in anywhere.regions) == SHOES
 
 
 def test_contrast_fallback_needs_a_light_value_bin_reference() -> None:
@@ -94,7 +108,7 @@ def test_contrast_fallback_needs_a_light_value_bin_reference() -> None:
         reference_from_regions([patch(UPPER, 16, 14), patch(SOLE, 16, 6)]),
         reference_from_regions([patch(DARK, 16, 14), patch(UPPER, 16, 6)], value=True),
     ):
-        a = detect_shoes(img, ref, ShoeConfig(), accept=inside)
+        a = detect_shoes(img, ref, ShoeConfig(contrast_fallback=False), accept=inside)
         b = detect_shoes(img, ref, ShoeConfig(contrast_fallback=True), accept=inside)
         assert (a is None) == (b is None)
         if a is not None and b is not None:
@@ -114,8 +128,9 @@ def test_a_strip_lower_than_a_shoe_is_not_a_shoe(grey_ref: np.ndarray) -> None:
     not: one region, no pair. At 0 both are kept."""
     img = grey_shoes_on_grey_tiles()
     u0, v0, w, h = SHOES[1]
-    img[v0 : v0 + h + 4, u0 : u0 + w] = FLOOR
-    img[v0 + h - 6 : v0 + h, u0 : u0 + w] = UPPER  # the second shoe now a 6 px strip
+    img[v0 - 80 : v0 + h + 4, u0 : u0 + w] = FLOOR
+    img[v0 + h - 6 : v0 + h, u0 : u0 + w] = UPPER  # the second shoe now a 6 px strip, its leg on it
+    img[v0 + h - 86 : v0 + h - 6, u0 + 10 : u0 + 30] = TROUSERS
     inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731
     box = lambda r: (r.bbox[0], r.bbox[1] + r.bbox[3] - 40, r.bbox[2], 40)  # noqa: E731
     det = detect_shoes(img, grey_ref, ShoeConfig(contrast_fallback=True), accept=inside, shoe_box=box)

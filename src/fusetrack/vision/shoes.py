@@ -182,11 +182,11 @@ class ShoeConfig(BaseModel):
     # background gives a pair, look again at the pixels of the reference's own colours that stand out from the floor
     # around them, through the local background's tests and the pair choice. A grey or white shoe against grey
     # tiles, a light floor and white walls: the image's histogram has its colours. Dev set (docs/vision.md § Round
-    # 10, front end alone), off -> on: light recall / precision 0.742 / 0.953 -> 0.890 / 0.937; old held out
-    # 0.415 / 0.939 -> 0.704 / 0.896; new held out 0.741 / 0.970 -> 0.847 / 0.958; the second person at D_B >= 0.3
-    # rejected as often on dev and the new held-out set, one frame less on the old (95 of 102, close to the
-    # trousers); light precision falls below 0.95 on dev: off by default. False: off.
-    contrast_fallback: bool = False
+    # 10, front end alone), off -> on: light recall / precision 0.742 / 0.953 -> 0.879 / 0.959; new held out
+    # 0.741 / 0.970 -> 0.846 / 0.970; old held out 0.415 / 0.939 -> 0.684 / 0.935; the second person at
+    # D_B >= 0.3 rejected as often on dev and the new held-out set, one frame less of 357 on the old; dark and
+    # coloured references never run it (light share <= 0.29). False: off.
+    contrast_fallback: bool = True
     # ... the local floor: the median of V and of S over a square this wide around each pixel (about 2 shoes at
     # 1.5 m; dev light recall 0.885 at 96) [px]
     contrast_window_px: int = Field(64, ge=8)
@@ -209,6 +209,11 @@ class ShoeConfig(BaseModel):
     # D_B >= 0.3: rejected 118 of 139 frames at 0, 122 (as with the cue off) from 0.25; light recall 0.916 at 0,
     # 0.897 at 0.25, 0.890 at 0.3, 0.816 at 0.4 [-]
     contrast_min_height: float = Field(0.3, ge=0, le=1)
+    # ... and at most this share of the reference's colours in the band above a cue region's box (its columns,
+    # local_margin x its larger side high): a shoe has the trousers above it, the foot of a white wall between
+    # chair legs has the wall (dev light precision 0.937 at 1, 0.955 / 0.959 / 0.959 at 0.95 / 0.9 / 0.8,
+    # recall 0.890 / 0.883 / 0.879 / 0.866) [-]
+    contrast_max_above_share: float = Field(0.9, gt=0, le=1)
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
@@ -339,9 +344,11 @@ def _find(
     target = seen if seen.sum() > 0 else reference
     distance_to_target = bhattacharyya_to(target)
     binary = frame.at_least(table, level - 1e-6)
+    colour_map = binary
     if contrast:
         from fusetrack.vision.shoe_edges import contrast_map
 
+        colour_map = binary.copy()
         binary &= contrast_map(frame, cfg.contrast_window_px, cfg.contrast_min_diff)
         binary = _clean(binary, cfg.contrast_open_px)
     else:
@@ -384,6 +391,10 @@ def _find(
         if kept and contrast and shoe_box is not None:
             # a shoe, not a strip of one: a sole or a trouser hem stands out from the floor as much as a shoe
             kept = h >= cfg.contrast_min_height * shoe_box(region)[3]
+        if kept and contrast and cfg.contrast_max_above_share < 1.0:
+            m_ = max(2, int(round(cfg.local_margin * max(w, h))))
+            above = colour_map[max(0, v0 - m_) : v0, u0 : u0 + w]
+            kept = above.size > 0 and float(np.count_nonzero(above)) / above.size <= cfg.contrast_max_above_share
         # the region as made above when nothing was added to it (most candidates: not kept, no whole-shoe test)
         out.append(region if not kept and whole_dist is None else
                    ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
