@@ -392,8 +392,9 @@ def _find(
             # a shoe, not a strip of one: a sole or a trouser hem stands out from the floor as much as a shoe
             kept = h >= cfg.contrast_min_height * shoe_box(region)[3]
         if kept and contrast and cfg.contrast_max_above_share < 1.0:
-            m_ = max(2, int(round(cfg.local_margin * max(w, h))))
-            above = colour_map[max(0, v0 - m_) : v0, u0 : u0 + w]
+            # a shoe has the trousers above it; the foot of a wall of the shoe's colour has the wall
+            rows = max(2, int(round(cfg.local_margin * max(w, h))))
+            above = colour_map[max(0, v0 - rows) : v0, u0 : u0 + w]
             kept = above.size > 0 and float(np.count_nonzero(above)) / above.size <= cfg.contrast_max_above_share
         # the region as made above when nothing was added to it (most candidates: not kept, no whole-shoe test)
         out.append(region if not kept and whole_dist is None else
@@ -680,14 +681,14 @@ def light_share(reference: ArrayLike) -> float:
 
 
 def _without_exposure_looks(cfg: ShoeConfig) -> ShoeConfig:
-    """The setting of one exposure look: ``cfg`` with ``exposure_gains`` empty and the local background off (made
-    once per setting)."""
+    """The setting of one exposure look: ``cfg`` with ``exposure_gains`` empty and the local background and the local
+    contrast off (made once per setting)."""
     out = _PLAIN_CONFIGS.get(cfg)
     if out is None:
         # the image's own colour model only (no local background: below min_confidence nothing): measured on the
         # dev set (Round 8), the local background inside the looks added false pairs for no recall
         out = _PLAIN_CONFIGS[cfg] = cfg.model_copy(update={"exposure_gains": (), "local_fallback": False,
-                                                           "local_max_share": 1.0})
+                                                           "local_max_share": 1.0, "contrast_fallback": False})
     return out
 
 
@@ -750,6 +751,8 @@ def detect_shoes(
         alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, contrast=True)
         # the pair as the image's own colour model chooses it (by its boxes' whole colour, pair_colour_margin)
         alt_kept = _choose([r for r in alt if r.kept], pair, cfg.pair_colour_margin, box_distance, reliable)
+        if box_distance is not None:
+            alt_kept = [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in alt_kept]
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
     if (cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
