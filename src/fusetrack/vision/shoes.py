@@ -185,8 +185,10 @@ class ShoeConfig(BaseModel):
     # 10, front end alone), off -> on: light recall / precision 0.742 / 0.953 -> 0.879 / 0.959; new held out
     # 0.741 / 0.970 -> 0.846 / 0.970; old held out 0.415 / 0.939 -> 0.684 / 0.935; the second person at
     # D_B >= 0.3 rejected as often on dev and the new held-out set, one frame less of 357 on the old; dark and
-    # coloured references never run it (light share <= 0.29). False: off.
-    contrast_fallback: bool = True
+    # coloured references never run it (light share <= 0.29). Off by default: a white mat (80 x 50 cm) on the floor
+    # below a white wall is taken for a pair of shoes (tests/test_vision_recall.py): its interior is its own local
+    # floor, its corners stand out and are shoe-sized. True: on.
+    contrast_fallback: bool = False
     # ... the local floor: the median of V and of S over a square this wide around each pixel (about 2 shoes at
     # 1.5 m; dev light recall 0.885 at 96) [px]
     contrast_window_px: int = Field(64, ge=8)
