@@ -38,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from fusetrack.errors import InputError
 from fusetrack.vision.colour import (
     DEFAULT_BINS,
+    VALUE_BINS,
     ColourFrame,
     bhattacharyya,
     bhattacharyya_to,
@@ -177,6 +178,44 @@ class ShoeConfig(BaseModel):
     # search hardest where the target is not found, often where he is not in view; a look-alike there is far from
     # where the target can be. False: Round 8, a look's pair anywhere in the image.
     exposure_place: bool = True
+    # Local contrast (Round 10, light shoes; vision.shoe_edges): when neither the image's colour model nor the local
+    # background gives a pair, look again at the pixels of the reference's own colours that stand out from the floor
+    # around them, through the local background's tests and the pair choice. A grey or white shoe against grey
+    # tiles, a light floor and white walls: the image's histogram has its colours. Dev set (docs/vision.md § Round
+    # 10, front end alone), off -> on: light recall / precision 0.742 / 0.953 -> 0.879 / 0.959; new held out
+    # 0.741 / 0.970 -> 0.846 / 0.970; old held out 0.415 / 0.939 -> 0.684 / 0.935; the second person at
+    # D_B >= 0.3 rejected as often on dev and the new held-out set, one frame less of 357 on the old; dark and
+    # coloured references never run it (light share <= 0.29). Off by default: a white mat (80 x 50 cm) on the floor
+    # below a white wall is taken for a pair of shoes (tests/test_vision_recall.py): its interior is its own local
+    # floor, its corners stand out and are shoe-sized. True: on.
+    contrast_fallback: bool = False
+    # ... the local floor: the median of V and of S over a square this wide around each pixel (about 2 shoes at
+    # 1.5 m; dev light recall 0.885 at 96) [px]
+    contrast_window_px: int = Field(64, ge=8)
+    # ... a pixel stands out when its V or S is at least this far from the local floor's (dev: 0.878 at 20, 0.898
+    # at 40) [grey levels, 0-255]
+    contrast_min_diff: int = Field(30, ge=1, le=255)
+    # ... and has the reference's colours: its back-projection at least this share of the fullest bin (0.35:
+    # light recall 0.848, precision 0.917 on dev: the shoe's shading bins are lost) [-]
+    contrast_reference_level: float = Field(0.2, gt=0, le=1)
+    # ... only for references with at least this share in the light value bins (V >= 64, unsaturated: grey, white,
+    # off-white; vision.shoes.light_share): the cue is for those. Dev references: grey / white / off-white 0.71-1.0,
+    # dark 0-0.29, coloured 0-0.27; on for dark ones it took the other person's shoes (rejected 0.942 -> 0.851) [-]
+    contrast_min_light_share: float = Field(0.5, ge=0, le=1)
+    # ... the contrast map's opening and closing kernel (wider than morph_kernel_px: tile grout and carpet lines
+    # 3-4 px wide would join the shoes to a floor-wide net; dev light recall 0.911 at 5, 0.888 at 7) [px]
+    contrast_open_px: int = Field(5, ge=1)
+    # ... and a region of the cue at least this share of the envelope's height at its contact (the caller's
+    # shoe_box): the other person's white sole under a dark upper, or a trouser hem, stands out from the floor as
+    # much as a shoe, as a strip a quarter of a shoe high. Dev, the close-to-the-trousers passes' second person at
+    # D_B >= 0.3: rejected 118 of 139 frames at 0, 122 (as with the cue off) from 0.25; light recall 0.916 at 0,
+    # 0.897 at 0.25, 0.890 at 0.3, 0.816 at 0.4 [-]
+    contrast_min_height: float = Field(0.3, ge=0, le=1)
+    # ... and at most this share of the reference's colours in the band above a cue region's box (its columns,
+    # local_margin x its larger side high): a shoe has the trousers above it, the foot of a white wall between
+    # chair legs has the wall (dev light precision 0.937 at 1, 0.955 / 0.959 / 0.959 at 0.95 / 0.9 / 0.8,
+    # recall 0.890 / 0.883 / 0.879 / 0.866) [-]
+    contrast_max_above_share: float = Field(0.9, gt=0, le=1)
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
@@ -282,18 +321,22 @@ def _find(
     accept: Callable[[ShoeRegion], bool] | None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
     force_local: bool = False,
+    contrast: bool = False,
 ) -> tuple[list[ShoeRegion], NDArray[np.float64], float, ColourFrame]:
     """:func:`find_candidates`, plus the reference part the image can show (sum 1), its colour confidence and the
     image's :class:`~fusetrack.vision.colour.ColourFrame`. ``force_local``: the local background whatever the
-    confidence (``ShoeConfig.local_fallback``)."""
+    confidence (``ShoeConfig.local_fallback``); ``contrast``: the local background's tests on the local-contrast map
+    of :mod:`fusetrack.vision.shoe_edges` (``ShoeConfig.contrast_fallback``)."""
     import cv2
 
     frame = colour_frame(image, cfg.bins)
     reference = check_reference(reference, cfg.bins)
     value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
     table, level, confidence = likelihood_table(frame, reference, cfg)
-    local = (force_local or confidence < cfg.min_confidence) and cfg.local_max_share < 1.0
-    if local:
+    local = (force_local or contrast or confidence < cfg.min_confidence) and cfg.local_max_share < 1.0
+    if contrast:
+        table, level = reference / reference.max(), cfg.contrast_reference_level
+    elif local:
         # the colours are not distinctive in the image as a whole: the reference alone, and each region's own
         # surroundings (_local_share) as its background
         table, level = reference / reference.max(), cfg.backproject_threshold
@@ -302,7 +345,16 @@ def _find(
     seen = np.where(table >= level, reference, 0.0)
     target = seen if seen.sum() > 0 else reference
     distance_to_target = bhattacharyya_to(target)
-    binary = _clean(frame.at_least(table, level - 1e-6), cfg.morph_kernel_px)
+    binary = frame.at_least(table, level - 1e-6)
+    colour_map = binary
+    if contrast:
+        from fusetrack.vision.shoe_edges import contrast_map
+
+        colour_map = binary.copy()
+        binary &= contrast_map(frame, cfg.contrast_window_px, cfg.contrast_min_diff)
+        binary = _clean(binary, cfg.contrast_open_px)
+    else:
+        binary = _clean(binary, cfg.morph_kernel_px)
     whole: Callable[[int, int, int, int], NDArray[np.float32]] | None = None  # for the whole-shoe test
     distance_to_whole = bhattacharyya_to(reference)
     # Regions: the outer contours of the binary map (8-connected; cv2.findContours is ~10x faster than labelling
@@ -338,6 +390,14 @@ def _find(
         if kept and local:
             kept = area >= cfg.local_min_fill * w * h and \
                 _local_share(binary, (u0, v0, w, h), cfg.local_margin) <= cfg.local_max_share
+        if kept and contrast and shoe_box is not None:
+            # a shoe, not a strip of one: a sole or a trouser hem stands out from the floor as much as a shoe
+            kept = h >= cfg.contrast_min_height * shoe_box(region)[3]
+        if kept and contrast and cfg.contrast_max_above_share < 1.0:
+            # a shoe has the trousers above it; the foot of a wall of the shoe's colour has the wall
+            rows = max(2, int(round(cfg.local_margin * max(w, h))))
+            above = colour_map[max(0, v0 - rows) : v0, u0 : u0 + w]
+            kept = above.size > 0 and float(np.count_nonzero(above)) / above.size <= cfg.contrast_max_above_share
         # the region as made above when nothing was added to it (most candidates: not kept, no whole-shoe test)
         out.append(region if not kept and whole_dist is None else
                    ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
@@ -613,15 +673,24 @@ def _has_value_bins(reference: ArrayLike) -> bool:
     return len(shape) == 2 and shape[0] == shape[1] + 1
 
 
+def light_share(reference: ArrayLike) -> float:
+    """The share [0, 1] of a value-bin reference (m + 1, m) in its value bins above the darkest (V ≥ 64, or S in
+    the lowest bin, and not dark: grey, white and off-white); 0 for an H-S reference."""
+    ref = np.asarray(reference, dtype=np.float64)
+    if not _has_value_bins(ref) or ref.sum() <= 0:
+        return 0.0
+    return float(ref[-1, 1:VALUE_BINS].sum() / ref.sum())
+
+
 def _without_exposure_looks(cfg: ShoeConfig) -> ShoeConfig:
-    """The setting of one exposure look: ``cfg`` with ``exposure_gains`` empty and the local background off (made
-    once per setting)."""
+    """The setting of one exposure look: ``cfg`` with ``exposure_gains`` empty and the local background and the local
+    contrast off (made once per setting)."""
     out = _PLAIN_CONFIGS.get(cfg)
     if out is None:
         # the image's own colour model only (no local background: below min_confidence nothing): measured on the
         # dev set (Round 8), the local background inside the looks added false pairs for no recall
         out = _PLAIN_CONFIGS[cfg] = cfg.model_copy(update={"exposure_gains": (), "local_fallback": False,
-                                                           "local_max_share": 1.0})
+                                                           "local_max_share": 1.0, "contrast_fallback": False})
     return out
 
 
@@ -676,6 +745,16 @@ def detect_shoes(
         # no pair from the image's own colour model: the local background's (each region against its surroundings)
         alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, force_local=True)
         alt_kept = _choose([r for r in alt if r.kept], pair)
+        if len(alt_kept) == 2:
+            candidates, seen, kept = alt, alt_seen, alt_kept
+    if (cfg.contrast_fallback and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
+            and _has_value_bins(reference) and light_share(reference) >= cfg.contrast_min_light_share):
+        # still no pair: the reference's colours that stand out from the floor around them (vision.shoe_edges)
+        alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, contrast=True)
+        # the pair as the image's own colour model chooses it (by its boxes' whole colour, pair_colour_margin)
+        alt_kept = _choose([r for r in alt if r.kept], pair, cfg.pair_colour_margin, box_distance, reliable)
+        if box_distance is not None:
+            alt_kept = [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in alt_kept]
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
     if (cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
