@@ -31,6 +31,7 @@ from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import ConfidenceWeightedEvidence, Detection
 from fusetrack.vision.colour import ColourFrame, check_image, check_reference, remember
+from fusetrack.vision.leg_column import foot_pieces
 from fusetrack.vision.projection import (
     box_silhouette_areas,
     check_intrinsics,
@@ -666,6 +667,43 @@ class VisionFrontEnd:
         return bool(env.area > 0 and region.bbox[2] >= sc.merged_min_width * env.width
                     and region.area >= sc.merged_min_fill * env.area)
 
+    # ------------------------------------------------------------------ leg columns (ShoeConfig.leg_column)
+    def foot_size(self, u: float, v: float) -> tuple[float, float] | None:
+        """(height, width) [px] of the shape prior's envelope at contact pixel (u, v); None above the horizon
+        (:class:`fusetrack.vision.leg_column.ColumnGeometry`)."""
+        env = self.prior.envelope(u, v)
+        return (env.height, env.width) if env.area > 0 else None
+
+    def leg_row(self, u: float, v: float, height_m: float) -> tuple[float, float] | None:
+        """(v_row, width) [px]: the image row of the point ``height_m`` [m] above the floor point seen at pixel
+        (u, v), and the image width there of a trouser leg (``ShoeConfig.leg_radius_m``) standing on that point,
+        across the line of sight (:class:`fusetrack.vision.leg_column.ColumnGeometry`). None above the horizon."""
+        p = self.floor_points_base(np.array([[u, v]]))[0]
+        if not np.all(np.isfinite(p)):
+            return None
+        ox, oy = self._camera_origin[0], self._camera_origin[1]
+        dx, dy = float(p[0]) - ox, float(p[1]) - oy
+        d = math.hypot(dx, dy)
+        if d < 1e-6:
+            return None
+        r = self.config.shoes.leg_radius_m
+        nx, ny = -dy / d * r, dx / d * r  # across the line of sight, the leg's radius
+        pts = np.array([[p[0], p[1], height_m], [p[0] + nx, p[1] + ny, height_m], [p[0] - nx, p[1] - ny, height_m]])
+        uv = project_checked(self._camera_T_base.transform_points(pts), self.K, self.D)
+        if not np.all(np.isfinite(uv)):
+            return None
+        return float(uv[0, 1]), float(abs(uv[1, 0] - uv[2, 0]))
+
+    def feet(self, region: ShoeRegion) -> list[tuple[tuple[int, int, int, int], NDArray[np.bool_]]]:
+        """The feet of a refused region taller than a shoe at its contact (:func:`~fusetrack.vision.leg_column.
+        foot_pieces`); none for a region no taller than the shape prior's envelope (refused for another reason)."""
+        env = self._envelope(region.bbox)
+        if not env.area > 0 or region.bbox[3] <= env.height:
+            return []
+        sc = self.config.shoes
+        return foot_pieces(region.mask, region.bbox, self, sc.leg_check_heights_m, sc.leg_window, sc.leg_span_min,
+                           sc.leg_span_max, sc.leg_max_feet, self.width, sc.leg_min_width)
+
     # ------------------------------------------------------------------ per image
     def frame(self, image: object) -> ColourFrame:
         """The :class:`~fusetrack.vision.colour.ColourFrame` of ``image`` (Image, CompressedImage, (H, W, 3) uint8
@@ -687,8 +725,9 @@ class VisionFrontEnd:
         None. ``look_place``: the exposure looks' place test (``detect_shoes``'s; :meth:`push` makes it from a
         :class:`TargetPlace`)."""
         self._envelopes.clear()
+        column = self if self.config.shoes.leg_column else None  # the leg columns' FootCutter
         return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair,
-                            self._both, self._shoe_box, self._shoe_area, look_place)
+                            self._both, self._shoe_box, self._shoe_area, look_place, column)
 
     def _look_place(self, place: TargetPlace, laser_pose_world: Pose2D, direction: float | None):  # noqa: ANN202
         """The exposure looks' place test (``ShoeConfig.exposure_place``): a look's pair is taken only when its Z_C

@@ -47,6 +47,7 @@ from fusetrack.vision.colour import (
     normalised_reference,
     shoe_posterior,
 )
+from fusetrack.vision.leg_column import FootCutter, floor_below_distance
 
 # ShoeConfig.confidence_margin's default: the camera's noise in a bin's log-odds, q-weighted 95th percentile over
 # frame pairs differing only by noise (dev set, Round 7, docs/vision.md: 0.054), over 2 × 0.1 (c moves at most
@@ -177,6 +178,33 @@ class ShoeConfig(BaseModel):
     # search hardest where the target is not found, often where he is not in view; a look-alike there is far from
     # where the target can be. False: Round 8, a look's pair anywhere in the image.
     exposure_place: bool = True
+    # Leg columns (Round 10, vision.leg_column): a region taller than a shoe at its contact (the shoe joined to
+    # trousers of its colour, or to their dark shading, and often the wall behind) is cut at its feet: the dips of
+    # its bottom profile, each the region's pixels from that contact up the shape prior's envelope height, kept as
+    # candidates when a trouser leg rises above them (the caller's geometry: the vision front end's). Only for
+    # references with value bins (the realistic look's; the plain look's H-S reference never sees it). False: off.
+    leg_column: bool = False
+    # ... a trouser leg's radius (the simulator's people: 0.06 m, 12 cm wide at the laser) [m];
+    leg_radius_m: float = Field(0.06, gt=0)
+    # ... the heights above the contact's floor point where the leg must be there: above the hem (0.10 m) and above
+    # a 0.55 m fire extinguisher, below the hip (0.8 m) [m];
+    leg_check_heights_m: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = (0.25, 0.6)
+    # ... the region's pixels of that row, in the columns within leg_window leg widths either side of the piece,
+    # must span leg_span_min to leg_span_max leg widths (one leg's shaded edges: about 1; two legs side by side
+    # about 2-3; a wall or a mat fills the whole window; a pole is thinner) [-];
+    leg_window: float = Field(2.5, gt=0)
+    leg_span_min: float = Field(0.5, ge=0)
+    leg_span_max: float = Field(3.0, gt=0)
+    # ... and at most this many feet cut from one region [-];
+    leg_max_feet: int = Field(4, ge=1)
+    # ... a dip narrower than this many leg widths at the floor is not a foot (a pole, a table leg) [-];
+    leg_min_width: float = Field(0.7, ge=0)
+    # ... and under the piece must be the floor: the strip below it (a quarter of the envelope's height) at most this
+    # D_B from the strips beside it (trousers of the shoe's colour over shoes of another: the other person) [-].
+    leg_floor_distance: float = Field(0.4, gt=0, le=1)
+    # ... and the leg columns' look gives a pair only when one pair of its kept regions can be the feet (more than
+    # two regions in accepted pairs: the other person's legs of the same colour, or clutter; no guess).
+    leg_unique_pair: bool = True
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
@@ -282,10 +310,13 @@ def _find(
     accept: Callable[[ShoeRegion], bool] | None,
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
     force_local: bool = False,
+    column: FootCutter | None = None,
 ) -> tuple[list[ShoeRegion], NDArray[np.float64], float, ColourFrame]:
     """:func:`find_candidates`, plus the reference part the image can show (sum 1), its colour confidence and the
     image's :class:`~fusetrack.vision.colour.ColourFrame`. ``force_local``: the local background whatever the
-    confidence (``ShoeConfig.local_fallback``)."""
+    confidence (``ShoeConfig.local_fallback``). ``column``: the caller's cut of a refused region at its feet
+    (``ShoeConfig.leg_column``, :class:`fusetrack.vision.leg_column.FootCutter`): each piece (bbox, mask) becomes a
+    candidate of its own, after the others."""
     import cv2
 
     frame = colour_frame(image, cfg.bins)
@@ -312,6 +343,7 @@ def _find(
     stats = _region_stats(frame, value, binary, target, distance_to_target, cfg.min_area_px)
     rough = sorted(((cv2.contourArea(c), i) for i, c in enumerate(contours)), reverse=True)
     out: list[ShoeRegion] = []
+    feet: list[ShoeRegion] = []  # the pieces cut from refused tall regions at their feet (leg columns)
     for _, i in rough[: 2 * cfg.max_candidates]:
         u0, v0, w, h = cv2.boundingRect(contours[i])
         if w * h < cfg.min_area_px:  # fewer pixels than that in its box: too small, whatever its shape
@@ -341,10 +373,50 @@ def _find(
         # the region as made above when nothing was added to it (most candidates: not kept, no whole-shoe test)
         out.append(region if not kept and whole_dist is None else
                    ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
+        if not kept and column is not None:
+            feet += _foot_candidates(region, column, stats, cfg, accept, binary if local else None, frame, value)
         if len(out) == cfg.max_candidates:
             break
+    out += feet
     out.sort(key=lambda r: -r.area)
     return out, target / target.sum(), confidence, frame
+
+
+def _foot_candidates(
+    region: ShoeRegion,
+    column: FootCutter,
+    stats: Callable[[NDArray[np.uint8], tuple[int, int, int, int]], tuple],
+    cfg: ShoeConfig,
+    accept: Callable[[ShoeRegion], bool] | None,
+    local_binary: NDArray[np.uint8] | None,
+    frame: ColourFrame,
+    value: bool,
+) -> list[ShoeRegion]:
+    """The candidates cut from a refused region at its feet (``column``, ``ShoeConfig.leg_column``), each tested as
+    :func:`_find` tests a region: the colour gate, the solidity, the caller's ``accept`` and, found with the local
+    background (``local_binary`` its map), the local tests."""
+    import cv2
+
+    out = []
+    for bbox, piece in column.feet(region):
+        fill = piece.view(np.uint8).copy()
+        sub, area, centroid, hist, dist = stats(fill, bbox)
+        if area < cfg.min_area_px:
+            continue
+        foot = ShoeRegion(bbox, sub.view(bool), area, centroid, hist, dist)
+        kept = dist < cfg.max_colour_distance
+        if kept and cfg.leg_floor_distance < 1.0:
+            kept = floor_below_distance(lambda box: frame.histogram(value, None, box) if box[2] * box[3] else None,
+                                        bbox, max(2, bbox[3] // 4), frame.shape) <= cfg.leg_floor_distance
+        if kept and cfg.min_solidity > 0:
+            pts = cv2.findNonZero(sub)
+            kept = area >= cfg.min_solidity * cv2.contourArea(cv2.convexHull(pts))
+        kept = kept and (accept is None or bool(accept(foot)))
+        if kept and local_binary is not None:
+            kept = area >= cfg.local_min_fill * bbox[2] * bbox[3] and \
+                _local_share(local_binary, bbox, cfg.local_margin) <= cfg.local_max_share
+        out.append(replace(foot, kept=True) if kept else foot)
+    return out
 
 
 def _region_stats(
@@ -565,6 +637,16 @@ def _choose(
     return [kept[best[1]], kept[best[2]]]
 
 
+def _paired_regions(kept: list[ShoeRegion], pair: Callable[[ShoeRegion, ShoeRegion], bool]) -> int:
+    """How many of ``kept`` are in at least one pair the ``pair`` test accepts."""
+    inside = set()
+    for i in range(len(kept)):
+        for j in range(i + 1, len(kept)):
+            if pair(kept[i], kept[j]):
+                inside.update((i, j))
+    return len(inside)
+
+
 def _box_distance(frame: ColourFrame, value: bool, region: ShoeRegion, margin: float,
                   distance_to_whole: Callable[[ArrayLike], float]) -> float:
     """D_B [0, 1] to the whole reference of ``region`` 's box with what the floor around it explains taken out: the
@@ -635,6 +717,7 @@ def detect_shoes(
     shoe_box: Callable[[ShoeRegion], tuple[int, int, int, int]] | None = None,
     shoe_area: Callable[[ShoeRegion], float] | None = None,
     look_place: Callable[[ShoeDetection], bool] | None = None,
+    column: FootCutter | None = None,
 ) -> ShoeDetection | None:
     """The target's shoes in a BGR image (H, W, 3) uint8, or None when no candidate is kept.
 
@@ -648,9 +731,14 @@ def detect_shoes(
     prior's envelope; ``ShoeConfig.pair_colour_min_fill``). ``look_place`` an optional test of an exposure look's
     pair by its place (the front end's: its Z_C within the kinematic gate of the tracker's target prediction);
     with ``ShoeConfig.exposure_place`` the looks run only when it is given, and take only pairs it accepts.
+    ``column`` an optional cut of a refused tall region at its feet (the front end's leg columns, a
+    :class:`~fusetrack.vision.leg_column.FootCutter`), used with ``ShoeConfig.leg_column`` and a value-bin
+    reference only.
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
+    if not (cfg.leg_column and _has_value_bins(reference)):
+        column = None  # the plain look's H-S reference: the detector as before, bit for bit
     candidates, seen, confidence, frame = _find(image, reference, cfg, accept, shoe_box)
     box_distance = None
     if cfg.pair_colour_margin is not None and pair is not None:
@@ -678,6 +766,19 @@ def detect_shoes(
         alt_kept = _choose([r for r in alt if r.kept], pair)
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
+    if column is not None and len(kept) < 2 and not (kept and both is not None and both(kept[0])):
+        # still no pair: the refused tall regions cut at their feet (leg columns), with the image's own colour model,
+        # then (below min_confidence, or as the local look) with the local background
+        looks = (False, True) if cfg.local_fallback and cfg.local_max_share < 1.0 else (False,)
+        for force in looks:
+            alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, force_local=force, column=column)
+            alt_ok = [r for r in alt if r.kept]
+            if cfg.leg_unique_pair and pair is not None and _paired_regions(alt_ok, pair) > 2:
+                continue  # more than one pair of feet could be the shoes (the other person's legs too): no guess
+            alt_kept = _choose(alt_ok, pair, cfg.pair_colour_margin, box_distance, reliable)
+            if len(alt_kept) == 2:
+                candidates, seen, kept = alt, alt_seen, alt_kept
+                break
     if (cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
             and (look_place is not None or not cfg.exposure_place) and _has_value_bins(reference)):
         # no pair at this exposure: the image under other exposures (the value bins move), the most confident pair;
@@ -686,7 +787,7 @@ def detect_shoes(
         best: ShoeDetection | None = None
         for gain in cfg.exposure_gains:
             look = frame.with_exposure(gain)
-            det = detect_shoes(look, reference, plain, accept, pair, both, shoe_box, shoe_area)
+            det = detect_shoes(look, reference, plain, accept, pair, both, shoe_box, shoe_area, column=column)
             if det is None or len(det.regions) != 2 or (reliable is not None and not all(map(reliable, det.regions))):
                 continue  # a pair of two shoes, each filling pair_colour_min_fill of its envelope (not a speck)
             if cfg.exposure_max_box_distance is not None:
