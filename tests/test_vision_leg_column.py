@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 
 from fusetrack.geometry.se2 import Pose2D
-from fusetrack.tracking.association import bhattacharyya_distance
-from fusetrack.vision.leg_column import bottom_profile, floor_below_distance, foot_pieces
+from fusetrack.vision.leg_column import bottom_profile, floor_below_share, foot_pieces
 
 FOOT_H, FOOT_W, LEG_W = 20.0, 24.0, 12.0  # the stub camera's shoe envelope (height, width) and leg width [px]
 HEIGHTS = (0.25, 0.6)  # [m], mapped by the stub to rows 25 and 60 px above the contact
@@ -93,23 +92,33 @@ def test_the_leg_may_stand_against_a_wall_of_its_colour_above_the_first_height()
 
 
 def test_floor_below_in_closed_form() -> None:
-    """The strip below against the strips beside: the same colours 0, disjoint 1, a half share √(1 − √½)."""
+    """The strip below against the strips beside, pooled by their pixels: the same colours explain all (0), disjoint
+    colours nothing (1), a strip half of another colour leaves that half (0.5); the strips are ``band`` piece widths
+    each side, cut at the image."""
     hists = {}
+    asked = []
 
     def histogram(box: tuple[int, int, int, int]) -> np.ndarray:
+        asked.append(box)
         return hists[box]
 
-    bbox, shape = (10, 0, 5, 10), (100, 100)  # strips: below (10, 10, 5, 3), beside (5, 10, 5, 3) and (15, 10, 5, 3)
+    # bbox (10, 0, 5, 10), 3 rows: below (10, 10, 5, 3); beside at band 1 (5, 10, 5, 3) and (15, 10, 5, 3)
+    bbox, shape = (10, 0, 5, 10), (100, 100)
     floor, other = np.array([0.5, 0.5, 0.0, 0.0]), np.array([0.0, 0.0, 0.5, 0.5])
     hists.update({(10, 10, 5, 3): floor, (5, 10, 5, 3): floor, (15, 10, 5, 3): floor})
-    assert floor_below_distance(histogram, bbox, 3, shape) == pytest.approx(0.0, abs=1e-7)
+    assert floor_below_share(histogram, bbox, 3, shape, 1.0) == pytest.approx(0.0)
     hists[(10, 10, 5, 3)] = other
-    assert floor_below_distance(histogram, bbox, 3, shape) == pytest.approx(1.0)
+    assert floor_below_share(histogram, bbox, 3, shape, 1.0) == pytest.approx(1.0)
     hists[(10, 10, 5, 3)] = 0.5 * floor + 0.5 * other
-    assert floor_below_distance(histogram, bbox, 3, shape) == pytest.approx(math.sqrt(1 - math.sqrt(0.5)))
-    assert floor_below_distance(histogram, bbox, 3, shape) == pytest.approx(
-        bhattacharyya_distance(0.5 * floor + 0.5 * other, floor))
-    assert floor_below_distance(histogram, (10, 90, 5, 10), 3, shape) == 0.0  # at the image's bottom: nothing below
+    assert floor_below_share(histogram, bbox, 3, shape, 1.0) == pytest.approx(0.5)
+    # band 2.4: 12 px each side, the left cut at the image's edge (10 px), pooled 10 : 12 by their widths
+    hists.update({(0, 10, 10, 3): other, (15, 10, 12, 3): floor})
+    hists[(10, 10, 5, 3)] = floor
+    asked.clear()
+    beside = (10 * other + 12 * floor) / 22
+    assert floor_below_share(histogram, bbox, 3, shape, 2.4) == pytest.approx(np.clip(floor - beside, 0, None).sum())
+    assert sorted(asked) == [(0, 10, 10, 3), (10, 10, 5, 3), (15, 10, 12, 3)]
+    assert floor_below_share(histogram, (10, 90, 5, 10), 3, shape, 1.0) == 0.0  # at the image's bottom: nothing below
 
 
 def test_the_front_ends_leg_geometry_against_opencvs_projection() -> None:

@@ -151,15 +151,19 @@ def foot_pieces(
     return out
 
 
-def floor_below_distance(histogram: Callable[[tuple[int, int, int, int]], NDArray[np.float64] | None],
-                         bbox: tuple[int, int, int, int], rows: int, image_shape: tuple[int, int]) -> float:
-    """D_B [0, 1] between the image strip just below a foot piece ``bbox`` (u0, v0, width, height) [px] (``rows``
-    high, its columns) and the strips beside it (as wide as the piece, left and right, the same rows): what stands
-    under the piece's bottom is the floor for a shoe of the piece's colour (the floor beside it), another shoe for
-    trousers of that colour over shoes of another (the other person's). ``histogram(box)`` the colour histogram
-    (sum 1) of an image box, None when empty. 0 when the strips are not in the image (nothing to compare)."""
-    from fusetrack.tracking.association import bhattacharyya_distance
-
+def floor_below_share(
+    histogram: Callable[[tuple[int, int, int, int]], NDArray[np.float64] | None],
+    bbox: tuple[int, int, int, int],
+    rows: int,
+    image_shape: tuple[int, int],
+    band: float,
+) -> float:
+    """The share [0, 1] of the image strip just below a foot piece ``bbox`` (u0, v0, width, height) [px] (``rows``
+    high, its columns) that the floor beside it does not explain: Σ max(0, p_below − p_beside) over the colour bins,
+    with p_beside the strips left and right of it (``band`` × its width each, the same rows, cut at the image). Under
+    a shoe of the piece's colour is the floor (its contact); under trousers of that colour over shoes of another (the
+    other person's) is that other shoe. ``histogram(box)`` the colour histogram (sum 1) of an image box, None when
+    empty. 0 when there is nothing to compare (the strips outside the image)."""
     hgt, wid = image_shape
     u0, v0, w, h = bbox
     top = v0 + h
@@ -167,14 +171,15 @@ def floor_below_distance(histogram: Callable[[tuple[int, int, int, int]], NDArra
     if bottom - top < 1:
         return 0.0
     below = histogram((u0, top, w, bottom - top))
-    left0, right1 = max(0, u0 - w), min(wid, u0 + 2 * w)
+    m = max(1, int(round(band * w)))
+    left0, right1 = max(0, u0 - m), min(wid, u0 + w + m)
     parts = []
     if u0 - left0 > 0:
-        parts.append(histogram((left0, top, u0 - left0, bottom - top)))
+        parts.append((u0 - left0, histogram((left0, top, u0 - left0, bottom - top))))
     if right1 - (u0 + w) > 0:
-        parts.append(histogram((u0 + w, top, right1 - u0 - w, bottom - top)))
-    parts = [p for p in parts if p is not None]
+        parts.append((right1 - u0 - w, histogram((u0 + w, top, right1 - u0 - w, bottom - top))))
+    parts = [(n, p) for n, p in parts if p is not None]
     if below is None or not parts:
         return 0.0
-    beside = sum(parts) / len(parts)
-    return float(bhattacharyya_distance(below, beside))
+    beside = sum(n * p for n, p in parts) / sum(n for n, _ in parts)  # the strips' pixels pooled
+    return float(np.clip(below - beside, 0.0, None).sum())

@@ -47,7 +47,7 @@ from fusetrack.vision.colour import (
     normalised_reference,
     shoe_posterior,
 )
-from fusetrack.vision.leg_column import FootCutter, floor_below_distance
+from fusetrack.vision.leg_column import FootCutter, floor_below_share
 
 # ShoeConfig.confidence_margin's default: the camera's noise in a bin's log-odds, q-weighted 95th percentile over
 # frame pairs differing only by noise (dev set, Round 7, docs/vision.md: 0.054), over 2 × 0.1 (c moves at most
@@ -199,9 +199,13 @@ class ShoeConfig(BaseModel):
     leg_max_feet: int = Field(4, ge=1)
     # ... a dip narrower than this many leg widths at the floor is not a foot (a pole, a table leg) [-];
     leg_min_width: float = Field(0.7, ge=0)
-    # ... and under the piece must be the floor: the strip below it (a quarter of the envelope's height) at most this
-    # D_B from the strips beside it (trousers of the shoe's colour over shoes of another: the other person) [-].
-    leg_floor_distance: float = Field(0.4, gt=0, le=1)
+    # ... and under the piece must be the floor: of the strip below it (a quarter of its height) at most this share
+    # unexplained by the strips beside it, leg_floor_band piece widths each side (vision.leg_column.floor_below_share;
+    # trousers of the shoe's colour over shoes of another colour, the other person's, have that shoe below); 1: off.
+    # Dev (Round 10): 0.4 against the Bhattacharyya distance to strips one width each side (the rule scored on the new
+    # held-out set): close to the trousers recall 0.559 -> 0.588, dark 0.805 -> 0.809, the second person the same [-].
+    leg_floor_share: float = Field(0.4, gt=0, le=1)
+    leg_floor_band: float = Field(2.0, gt=0)
     # ... and the leg columns' look gives a pair only when one pair of its kept regions can be the feet (more than
     # two regions in accepted pairs: the other person's legs of the same colour, or clutter; no guess).
     leg_unique_pair: bool = True
@@ -405,9 +409,9 @@ def _foot_candidates(
             continue
         foot = ShoeRegion(bbox, sub.view(bool), area, centroid, hist, dist)
         kept = dist < cfg.max_colour_distance
-        if kept and cfg.leg_floor_distance < 1.0:
-            kept = floor_below_distance(lambda box: frame.histogram(value, None, box) if box[2] * box[3] else None,
-                                        bbox, max(2, bbox[3] // 4), frame.shape) <= cfg.leg_floor_distance
+        if kept and cfg.leg_floor_share < 1.0:
+            kept = floor_below_share(lambda box: frame.histogram(value, None, box) if box[2] * box[3] else None,
+                                     bbox, max(2, bbox[3] // 4), frame.shape, cfg.leg_floor_band) <= cfg.leg_floor_share
         if kept and cfg.min_solidity > 0:
             pts = cv2.findNonZero(sub)
             kept = area >= cfg.min_solidity * cv2.contourArea(cv2.convexHull(pts))
