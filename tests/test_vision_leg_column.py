@@ -191,7 +191,7 @@ def test_black_on_black_shoes_are_found_at_the_bottom_of_the_legs() -> None:
     (their region is the trousers'). One frame a second of 60 s through two front ends, the leg columns off and on.
     Truth: the walkers' positions, Z_C put into the world with the true laser pose. Off: no detection within 0.3 m
     of the target. On: detections only added in frames where the other has none, each within 0.3 m of the target
-    (measured: 29 of 60 frames, 0.003-0.25 m), and the frames with a detection off are the same detection on (the
+    (measured: 30 of 60 frames, 0.003-0.25 m), and the frames with a detection off are the same detection on (the
     other person's frames unchanged)."""
     from fusetrack.evaluation.simulated import given_reference
     from fusetrack.sim.config import SimConfig
