@@ -772,8 +772,9 @@ def detect_shoes(
             candidates, seen, kept = alt, alt_seen, alt_kept
     if column is not None and len(kept) < 2 and not (kept and both is not None and both(kept[0])):
         # still no pair: the refused tall regions cut at their feet (leg columns), with the image's own colour model,
-        # then (below min_confidence, or as the local look) with the local background
-        looks = (False, True) if cfg.local_fallback and cfg.local_max_share < 1.0 else (False,)
+        # then with the local background (below min_confidence the first pass is the local background's already)
+        local_too = cfg.local_fallback and cfg.local_max_share < 1.0 and confidence >= cfg.min_confidence
+        looks = (False, True) if local_too else (False,)
         for force in looks:
             alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, force_local=force, column=column)
             alt_ok = [r for r in alt if r.kept]
