@@ -26,12 +26,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fusetrack.errors import InputError
 from fusetrack.tracking.association import bhattacharyya_distance, distance_to_normalised, normalised_histogram
+
+_Result = TypeVar("_Result")
 
 #: H and S bins each (m in SPEC §2); the same default as ``SyntheticConfig.colour_bins`` [-].
 DEFAULT_BINS = 8
@@ -374,8 +377,8 @@ class ColourFrame:
         self._achromatic: NDArray[np.uint8] | None = None
         self._codes: NDArray[np.uint8] | None = None
         self._image_hist: dict[bool, NDArray[np.float64]] = {}
-        #: per-frame results of the detector's colour model (vision.shoes.likelihood_table), by reference and setting
-        self._likelihood: dict[tuple, tuple[NDArray[np.float64], float, float]] = {}
+        #: per-frame results of the callers' colour models (vision.shoes.likelihood_table), by reference and setting
+        self._memo: dict[tuple, object] = {}
         #: (H, W) uint8 the H-S codes, made from the codes when asked for (hs_codes)
         self._hs_codes: NDArray[np.uint8] | None = None
         #: (256, 1) float32 the counts of the codes of every other pixel of every other row (image_histogram's)
@@ -554,6 +557,13 @@ class ColourFrame:
                 index = np.where(achromatic, b * b + np.where(s == 0, v, 0), index)
             _FOLD_INDEX[key] = index
         return _FOLD_INDEX[key]
+
+    def memo(self, key: tuple, make: Callable[[], _Result]) -> _Result:
+        """``make()`` once per frame and ``key`` (hashable: a caller's reference bytes and settings), then its
+        result again: the detector and the colour evidence both ask for the same colour model of one frame."""
+        if key not in self._memo:
+            self._memo[key] = make()
+        return self._memo[key]  # type: ignore[return-value]
 
     def image_histogram(self, value: bool) -> NDArray[np.float64]:
         """The histogram of every other pixel of every other row (the image's colour distribution, the

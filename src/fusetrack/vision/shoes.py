@@ -580,13 +580,14 @@ def likelihood_table(
     if isinstance(hsv, ColourFrame):
         # once per frame, reference and setting: the detector and the colour evidence both ask for it
         key = (ref.shape, ref.tobytes(), config.background_prior, config.posterior_threshold, config.confidence_margin)
-        cached = hsv._likelihood.get(key)
-        if cached is None:
-            post = shoe_posterior(ref, hsv.image_histogram(value), config.background_prior)
-            cached = (post, config.posterior_threshold,
-                      colour_confidence(ref, post, config.posterior_threshold, config.confidence_margin))
-            hsv._likelihood[key] = cached
-        return cached
+        frame = hsv
+
+        def make() -> tuple[NDArray[np.float64], float, float]:
+            post = shoe_posterior(ref, frame.image_histogram(value), config.background_prior)
+            return (post, config.posterior_threshold,
+                    colour_confidence(ref, post, config.posterior_threshold, config.confidence_margin))
+
+        return frame.memo(("likelihood_table", *key), make)
     small = np.ascontiguousarray(hsv[::2, ::2])  # the image's colour distribution: every other pixel is plenty
     img_hist = colour_histogram(small, None, config.bins, value, prepared=prepared)
     post = shoe_posterior(ref, img_hist, config.background_prior)
