@@ -56,8 +56,9 @@ def test_the_target_takes_a_camera_detection_of_its_shoes_outside_its_gate(
     as well as the track's own shoes did (D_B 0.05), not when it matches worse (0.2: within target_match, but worse
     than the target's own), or is of another colour (D_B 0.45, inside the colour gate 0.5), or with the rule off."""
     person = np.array([2.0, 0.0])
-    tracker = Tracker(TrackerConfig(target_reanchor=reanchor), "FPF", 200, np.random.default_rng(3),
-                      target_reference=REFERENCE)
+    # one frame: the rule without its persistence test (reanchor_frames 1; tests/test_tracking_persistence.py has it)
+    tracker = Tracker(TrackerConfig(target_reanchor=reanchor, reanchor_frames=1), "FPF", 200,
+                      np.random.default_rng(3), target_reference=REFERENCE)
     stamp = 0
     for k in range(15):
         stamp = 2 * k * STEP_NS

@@ -240,6 +240,17 @@ class TrackerConfig(BaseModel):
     # false camera detections that read as well as the target's own shoes on held-out seeds 20 and 24 (0 -> 2, 0 -> 1
     # steps; docs/vision.md, § The crossing, session 10). False: the kinematic gate alone.
     target_reanchor: bool = False
+    # ... and only on a detection that persists: it and a camera detection of the reference's colour (D_B <=
+    # target_match) in each of the reanchor_frames - 1 camera frames before it, each within reanchor_link_m +
+    # reanchor_speed_mps x (the frames' interval) of the next, chained back from it (Tracker._persistent says why).
+    # The target's own shoes are seen frame after frame where a person walks; a false detection of their colour (a
+    # floor patch, a pair of one shoe of each person) flickers. 1: no persistence (session 10's rule). Measured on
+    # the realistic crossing's dev seeds 0-7 and 27-29 (docs/vision.md, § The crossing, session 11): of the camera
+    # detections at D_B <= target_match more than 0.3 m from both people, 108 of 131 have no such detection in the
+    # frame before and 2 of 131 a chain of 3 frames or more; of A's own, 3586 of 4662 a chain of 8 or more.
+    reanchor_frames: int = Field(3, ge=1)  # [camera frames]: confirm_hits' count, a new person believed after 3
+    reanchor_link_m: float = Field(0.1, ge=0)  # two detections of one standing person: the camera's noise [m]
+    reanchor_speed_mps: float = Field(1.5, ge=0)  # the fastest walk (init_speed_std_mps: 0-1.5 m/s) [m/s]
 
     @field_validator("llr_free_space_bins")
     @classmethod
@@ -318,6 +329,10 @@ class Tracker:
         self._input_index: list[int] = []  # this step's kept detections → their index in the caller's list
         self._distances: dict[tuple[int, int], tuple] = {}
         self._last_colour: tuple[int, ColourEvidence] | None = None  # (stamp, evidence) of the last step with one
+        # the last camera frames' detections of the reference's colour (D_B <= target_match): (stamp [ns], positions
+        # (K, 2) in the tracking frame [m]), newest last, reanchor_frames - 1 of them (Tracker._persistent)
+        self._clear_frames: deque[tuple[int, NDArray[np.float64]]] = deque(
+            maxlen=max(self.config.reanchor_frames - 1, 1))
         self._snapshots = True  # whether the step under way returns snapshots (step's snapshots)
         # probe the name now so a typo fails at construction, not at the first detection
         make_filter(filter_name, n_particles, self.filter_config, np.random.default_rng(0))
@@ -448,6 +463,7 @@ class Tracker:
         for group in self._pair(dets, free_laser, free_cam, pose_arr):
             self._birth(group, dets, laser_pose, stamp_ns)
 
+        self._remember_clear_frame(stamp_ns, dets, cam_idx, pose_arr, reporting)
         self._merge_duplicates()
         self._life_cycle(stamp_ns)
         self._choose_target(pose_arr)
@@ -712,12 +728,64 @@ class Tracker:
         xy = _positions(dets, [idx[k] for k in cam], pose)
         at = np.asarray(self._estimate(tracks[row]).mean, dtype=np.float64)[:2]
         near = np.hypot(xy[:, 0] - at[0], xy[:, 1] - at[1]) <= cfg.birth_exclusion_m
+        if cfg.reanchor_frames > 1:
+            stamp = self._last_stamp if self._last_stamp is not None else 0  # this step's (set by step)
+            near &= np.array([self._persistent(stamp, p) for p in xy], dtype=bool)
         if not near.any():
             return None
         out = np.zeros((len(tracks), len(idx)), dtype=bool)
         for k, ok in zip(cam, near.tolist(), strict=True):
             out[row, k] = ok
         return out
+
+    def _persistent(self, stamp_ns: int, xy: NDArray[np.float64]) -> bool:
+        """Whether a camera detection at ``xy`` (2,) [m, tracking frame] of the frame at ``stamp_ns`` persists
+        (``TrackerConfig.reanchor_frames``): each of the ``reanchor_frames - 1`` camera frames before it had a
+        detection of the reference's colour (D_B <= ``target_match``) within ``reanchor_link_m`` +
+        ``reanchor_speed_mps`` x the interval of the chain's next point, the nearest taken as the next point back.
+
+        Why. A re-anchor moves the target's track past its kinematic gate, so what it believes must be the target,
+        and colour alone cannot say so: a false detection of the shoes' colour can read as well as the target's own
+        shoes (held-out seeds 20 and 24 of § The crossing, session 10: a floor patch at D_B 0.10-0.13 against the
+        target's own 0.11-0.16, 0.4-1.0 m off the target). What tells them apart is the detector's errors being
+        unlike a person: a person's shoes are found frame after frame where a walk can have taken them (A's own on
+        the dev seeds: 3586 of 4662 detections chain back 8 frames or more); a false detection comes and goes (108
+        of 131 had no detection in the frame before within reach, 2 of 131 a chain of 3). Three frames, as a new
+        track needs three hits (``confirm_hits``), is 0.13 s at 15 Hz: on dev seed 1 A's shoes come back into view
+        0.22 m off the drifted track and are still within ``birth_exclusion_m`` of it (0.33 m) at their third
+        frame. The link is the camera's noise (two detections of one standing person) plus the fastest walk over the
+        interval; a frame without such a detection breaks the chain (a frame is any step the camera reported in)."""
+        cfg = self.config
+        if len(self._clear_frames) < cfg.reanchor_frames - 1:
+            return False
+        point, at_ns = np.asarray(xy, dtype=np.float64), stamp_ns
+        for frame_ns, positions in reversed(self._clear_frames):
+            if len(positions) == 0:
+                return False
+            reach = cfg.reanchor_link_m + cfg.reanchor_speed_mps * max(at_ns - frame_ns, 0) * _NS
+            gaps = np.hypot(positions[:, 0] - point[0], positions[:, 1] - point[1])
+            k = int(np.argmin(gaps))
+            if gaps[k] > reach:
+                return False
+            point, at_ns = positions[k], frame_ns
+        return True
+
+    def _remember_clear_frame(self, stamp_ns: int, dets: list[Detection], cam_idx: list[int],
+                              pose: NDArray[np.float64], reporting: tuple[str, ...] | None) -> None:
+        """Keep this step's camera detections of the reference's colour (D_B <= ``target_match``; their positions in
+        the tracking frame) for :meth:`_persistent`, when the camera reported in this step (``reporting`` None or
+        with the camera); a camera frame without one is kept empty (it breaks a chain)."""
+        cfg = self.config
+        if not (cfg.target_reanchor and cfg.reanchor_frames > 1 and cfg.use_colour
+                and self.target_reference is not None):
+            return
+        if reporting is not None and CAMERA not in reporting:
+            return
+        if reporting is None and not cam_idx:
+            return  # a caller's step without sensors named and without a camera detection: not known to be a frame
+        clear = [j for j in cam_idx if (d := self._target_distance(dets[j])) is not None and d <= cfg.target_match]
+        xy = _positions(dets, clear, pose) if clear else np.zeros((0, 2))
+        self._clear_frames.append((stamp_ns, xy))
 
     def _pair(
         self, dets: list[Detection], free_laser: list[int], free_cam: list[int], pose: NDArray[np.float64]
