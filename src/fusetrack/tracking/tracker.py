@@ -238,7 +238,10 @@ class TrackerConfig(BaseModel):
     # applies): the target seen where the track did not expect him re-anchors it (Tracker._reanchor_pairs says why).
     # Off by default: on the realistic crossing it took the target off B on dev seed 1 (11 -> 0 steps) but onto
     # false camera detections that read as well as the target's own shoes on held-out seeds 20 and 24 (0 -> 2, 0 -> 1
-    # steps; docs/vision.md, § The crossing, session 10). False: the kinematic gate alone.
+    # steps; docs/vision.md, § The crossing, session 10). With the persistence test below (session 11) it still
+    # fires on the plain look (the paper's conditions: A's own detections just outside the gate), which moves the
+    # paper experiment's figures (plain seed 0: largest error 0.134 -> 0.152 m), so it stays off (the decision rule
+    # of docs/vision.md, § The crossing, session 11). False: the kinematic gate alone.
     target_reanchor: bool = False
     # ... and only on a detection that persists: it and a camera detection of the reference's colour (D_B <=
     # target_match) in each of the reanchor_frames - 1 camera frames before it, each within reanchor_link_m +
