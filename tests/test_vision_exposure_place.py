@@ -102,7 +102,7 @@ def test_the_gate_statistic_in_closed_form() -> None:
 
 
 @pytest.mark.slow
-def test_a_looks_pair_on_the_target_is_kept_and_one_on_the_other_person_refused() -> None:
+def test_a_looks_pair_on_the_target_is_kept_and_one_on_the_other_person_refused(realistic_camera_run) -> None:
     """Round 8's named case (docs/vision.md § Round 8): ``two-rooms-crossing`` seed 5, light class, A in grey
     trainers on light tiles, found only by the exposure looks; B wears the same trainers (D_B ≈ 0: no colour can
     refuse his), and from t ≈ 18 s the looks find B's pair beside A. One frame a second of the first 30 s, rendered
@@ -111,40 +111,19 @@ def test_a_looks_pair_on_the_target_is_kept_and_one_on_the_other_person_refused(
     put into the world with the true laser pose. Every such pair within 0.3 m of A is kept with the cue (the same
     Z_C), every one farther than 0.45 m from A is refused (no detection in that frame); without a cue no look runs.
     Measured: 9 look pairs on A (0-17 s), 6 off A by 0.5-0.7 m, on B (18-29 s)."""
-    from fusetrack.evaluation.simulated import given_reference
-    from fusetrack.sim.config import SimConfig
-    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
-    from fusetrack.sim.reader import SimulationReader
-    from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
     from fusetrack.vision.shoes import EXPOSURE_LOOKS, ShoeConfig
 
-    cfg = SimConfig.model_validate({"camera": {"look": "realistic", "realistic": {"target_class": "light"}}})
-    reader = SimulationReader("two-rooms-crossing", 5, 30.0, cfg)
-    run = reader.run
-    a_id = run.scenario.target_id
-    ref = given_reference(reader, a_id)
-    laser_in_base = laser_mount_pose2d(cfg)
-    info, mount = reader.camera().camera_info(0), camera_mount(cfg)
-
-    def front(place: bool) -> VisionFrontEnd:
-        shoes = ShoeConfig(exposure_gains=EXPOSURE_LOOKS, exposure_place=place)
-        return VisionFrontEnd(info, mount, laser_in_base, ref, VisionConfig(shoes=shoes))
-
-    anywhere, cued = front(False), front(True)
-    rng = np.random.default_rng(0)
+    sim = realistic_camera_run("two-rooms-crossing", 5, 30.0, "light")
+    anywhere, cued = (sim.front_end(ShoeConfig(exposure_gains=EXPOSURE_LOOKS, exposure_place=place))
+                      for place in (False, True))
     on_a = off_a = 0
-    for t in reader.camera_times[::15]:
-        t = float(t)
-        laser_pose = Pose2D.from_array(run.motion.pose_at(t)[0]).compose(laser_in_base)
-        stamp = int(run.stamp_ns(t))
-        a_xy = next(w for w in run.scenario.walkers if w.person_id == a_id).position(np.array([t]))[0]
-        image = anywhere.frame(reader.image_at(t, rng))
+    for t, bgr, laser_pose, a_xy in sim.frames(15):
+        stamp = int(sim.run.stamp_ns(t))
+        image = anywhere.frame(bgr)
         dets = anywhere.push(image, laser_pose, stamp)
         if not dets or anywhere.last.exposure_gain == 1.0:
             continue
-        r, phi = dets[0].measurement.z
-        xy = laser_pose.transform_points(np.array([[r * math.cos(phi), r * math.sin(phi)]]))[0]
-        gap = float(np.hypot(*(xy - a_xy)))
+        gap = float(np.hypot(*(sim.world_xy(dets[0], laser_pose) - a_xy)))
         place = TargetPlace(a_xy, np.eye(2) * 0.1**2, CHI2_GATE_99_2DOF)
         got = cued.push(image, laser_pose, stamp, target_place_world=place)
         assert cued.push(image, laser_pose, stamp) == []  # no cue, no look
@@ -154,5 +133,4 @@ def test_a_looks_pair_on_the_target_is_kept_and_one_on_the_other_person_refused(
         elif gap > 0.45:
             off_a += 1
             assert got == []
-    reader.close()
     assert on_a >= 6 and off_a >= 4  # the check covered both kinds

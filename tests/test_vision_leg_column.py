@@ -6,8 +6,6 @@ colour alone never finds (``two-rooms-crossing`` seed 6, close to the trousers).
 
 from __future__ import annotations
 
-import math
-
 import cv2
 import numpy as np
 import pytest
@@ -185,7 +183,7 @@ def test_the_plain_looks_reference_never_sees_it() -> None:
 
 
 @pytest.mark.slow
-def test_black_on_black_shoes_are_found_at_the_bottom_of_the_legs() -> None:
+def test_black_on_black_shoes_are_found_at_the_bottom_of_the_legs(realistic_camera_run) -> None:
     """The named case (docs/vision.md § The crossing, session 8; issue 10's brief): ``two-rooms-crossing`` seed 6,
     the target's black leather shoes under black trousers, "close to the trousers": the colour never finds them
     (their region is the trousers'). One frame a second of 60 s through two front ends, the leg columns off and on.
@@ -193,42 +191,20 @@ def test_black_on_black_shoes_are_found_at_the_bottom_of_the_legs() -> None:
     of the target. On: detections only added in frames where the other has none, each within 0.3 m of the target
     (measured: 30 of 60 frames, 0.003-0.25 m), and the frames with a detection off are the same detection on (the
     other person's frames unchanged)."""
-    from fusetrack.evaluation.simulated import given_reference
-    from fusetrack.sim.config import SimConfig
-    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
-    from fusetrack.sim.reader import SimulationReader
-    from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
     from fusetrack.vision.shoes import ShoeConfig
 
-    cfg = SimConfig.model_validate({"camera": {"look": "realistic",
-                                               "realistic": {"target_class": "close to the trousers"}}})
-    reader = SimulationReader("two-rooms-crossing", 6, 60.0, cfg)
-    run = reader.run
-    a_id = run.scenario.target_id
-    ref = given_reference(reader, a_id)
-    laser_in_base = laser_mount_pose2d(cfg)
-    info, mount = reader.camera().camera_info(0), camera_mount(cfg)
-    off = VisionFrontEnd(info, mount, laser_in_base, ref)
-    on = VisionFrontEnd(info, mount, laser_in_base, ref, VisionConfig(shoes=ShoeConfig(leg_column=True)))
-    rng = np.random.default_rng(0)
+    sim = realistic_camera_run("two-rooms-crossing", 6, 60.0, "close to the trousers")
+    off, on = sim.front_end(), sim.front_end(ShoeConfig(leg_column=True))
     added = 0
-    for t in reader.camera_times[::15]:
-        t = float(t)
-        laser_pose = Pose2D.from_array(run.motion.pose_at(t)[0]).compose(laser_in_base)
-        a_xy = next(w for w in run.scenario.walkers if w.person_id == a_id).position(np.array([t]))[0]
-        image = off.frame(reader.image_at(t, rng))
+    for _, bgr, laser_pose, a_xy in sim.frames(15):
+        image = off.frame(bgr)
         got_off, got_on = off.push(image), on.push(image)
         if got_off:
-            r, phi = got_off[0].measurement.z
-            xy = laser_pose.transform_points(np.array([[r * math.cos(phi), r * math.sin(phi)]]))[0]
-            assert float(np.hypot(*(xy - a_xy))) >= 0.3  # never the target's shoes
+            assert float(np.hypot(*(sim.world_xy(got_off[0], laser_pose) - a_xy))) >= 0.3  # never the target's shoes
             assert len(got_on) == 1 and np.allclose(got_on[0].measurement.z, got_off[0].measurement.z)
         elif got_on:
-            r, phi = got_on[0].measurement.z
-            xy = laser_pose.transform_points(np.array([[r * math.cos(phi), r * math.sin(phi)]]))[0]
-            assert float(np.hypot(*(xy - a_xy))) < 0.3
+            assert float(np.hypot(*(sim.world_xy(got_on[0], laser_pose) - a_xy))) < 0.3
             added += 1
-    reader.close()
     assert added >= 20
 
 

@@ -142,46 +142,23 @@ def test_a_strip_lower_than_a_shoe_is_not_a_shoe(grey_ref: np.ndarray) -> None:
 
 
 @pytest.mark.slow
-def test_the_light_grey_runner_under_white_walls_is_found_on_the_simulator() -> None:
+def test_the_light_grey_runner_under_white_walls_is_found_on_the_simulator(realistic_camera_run) -> None:
     """Round 10's named case (docs/vision.md § Round 10, the misses counted): ``two-rooms-crossing`` seed 7 (dev),
     light class, a light grey runner on a green carpet under white walls: the image's colour model has the walls'
     greys, the reference alone joins the shoe to the trousers' shading. One frame a second of the first 30 s,
     rendered once, through a front end alone with the cue off and on; truth: Z_C put into the world with the true
     laser pose against the target's true position (0.3 m, the evaluator's radius). Measured: off 5 of 30 frames
     on the target and 2 detections elsewhere, on 28 and 2."""
-    from fusetrack.evaluation.simulated import given_reference
-    from fusetrack.geometry.se2 import Pose2D
-    from fusetrack.sim.config import SimConfig
-    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
-    from fusetrack.sim.reader import SimulationReader
-    from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
-
-    cfg = SimConfig.model_validate({"camera": {"look": "realistic", "realistic": {"target_class": "light"}}})
-    reader = SimulationReader("two-rooms-crossing", 7, 30.0, cfg)
-    run = reader.run
-    a_id = run.scenario.target_id
-    ref = given_reference(reader, a_id)
-    laser_in_base = laser_mount_pose2d(cfg)
-    info, mount = reader.camera().camera_info(0), camera_mount(cfg)
-    fronts = [
-        VisionFrontEnd(info, mount, laser_in_base, ref, VisionConfig(shoes=ShoeConfig(contrast_fallback=on)))
-        for on in (False, True)
-    ]
-    rng = np.random.default_rng(0)
+    sim = realistic_camera_run("two-rooms-crossing", 7, 30.0, "light")
+    fronts = [sim.front_end(ShoeConfig(contrast_fallback=on)) for on in (False, True)]
     on_target, elsewhere = [0, 0], [0, 0]
-    for t in reader.camera_times[::15]:
-        t = float(t)
-        laser_pose = Pose2D.from_array(run.motion.pose_at(t)[0]).compose(laser_in_base)
-        a_xy = next(w for w in run.scenario.walkers if w.person_id == a_id).position(np.array([t]))[0]
-        image = fronts[0].frame(reader.image_at(t, rng))
+    for _, bgr, laser_pose, a_xy in sim.frames(15):
+        image = fronts[0].frame(bgr)
         for i, fe in enumerate(fronts):
             for det in fe.push(image):
-                r, phi = det.measurement.z
-                xy = laser_pose.transform_points(np.array([[r * math.cos(phi), r * math.sin(phi)]]))[0]
-                if np.hypot(*(xy - a_xy)) < 0.3:
+                if np.hypot(*(sim.world_xy(det, laser_pose) - a_xy)) < 0.3:
                     on_target[i] += 1
                 else:
                     elsewhere[i] += 1
-    reader.close()
     assert on_target[0] <= 10 and on_target[1] >= 24
     assert elsewhere[1] <= elsewhere[0] + 1
