@@ -719,8 +719,11 @@ def _normalise(logw, w, top, s):  # noqa: ANN001 - numba kernel
 
 
 #: numba's fastmath flags of the move kernels (:func:`compiled`): without "nnan"/"ninf", since the kernels test
-#: for NaN and ±inf
-_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+#: for NaN and ±inf, and without "reassoc": with it a run whose kernels were just compiled and one that loaded them
+#: from numba's disk cache gave different last bits for the same seed (FPF and the bootstrap filter, N = 100 and
+#: 1000, 300 steps: tests/test_filters_reproducible.py), so the first run after an install disagreed with every later
+#: one. Without it they agree, at the same speed (benchmarks/filters.py, paired: within the runs' noise).
+_FAST = {"nsz", "arcp", "contract", "afn"}
 # compiled forms of kernels that the fused kernel below calls, with the flags they have on their own (no fastmath),
 # so that a fused call computes what the separate calls do. (Fusing kernels compiled with fastmath, the move's,
 # was tried and not kept: depending on numba's compile state the fused form's last bits differed.)
