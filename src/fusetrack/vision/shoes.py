@@ -830,27 +830,35 @@ def detect_shoes(
         def reliable(r: ShoeRegion) -> bool:  # a region whose box distance means something (pair_colour_min_fill)
             return r.area >= cfg.pair_colour_min_fill * shoe_area(r)
 
-    kept = _choose([r for r in candidates if r.kept], pair, cfg.pair_colour_margin, box_distance, reliable)
-    if box_distance is not None:
-        kept = [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in kept]
+    def choose_by_colour(regions: list[ShoeRegion]) -> list[ShoeRegion]:
+        """The pair of kept ``regions`` by their boxes' whole colour (pair_colour_margin), each chosen one carrying
+        the box distance the choice computed."""
+        chosen = _choose([r for r in regions if r.kept], pair, cfg.pair_colour_margin, box_distance, reliable)
+        if box_distance is None:
+            return chosen
+        return [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in chosen]
+
+    def unpaired(chosen: list[ShoeRegion]) -> bool:
+        """No pair yet: fewer than two regions, and not one region holding both shoes (``both``)."""
+        return len(chosen) < 2 and not (chosen and both is not None and both(chosen[0]))
+
+    kept = choose_by_colour(candidates)
     if (cfg.local_fallback and confidence >= cfg.min_confidence and cfg.local_max_share < 1.0
-            and len(kept) < 2 and not (kept and both is not None and both(kept[0]))):
+            and unpaired(kept)):
         # no pair from the image's own colour model: the local background's (each region against its surroundings)
         alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, force_local=True)
         alt_kept = _choose([r for r in alt if r.kept], pair)
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
-    if (cfg.contrast_fallback and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
+    if (cfg.contrast_fallback and unpaired(kept)
             and _has_value_bins(reference) and light_share(reference) >= cfg.contrast_min_light_share):
         # still no pair: the reference's colours that stand out from the floor around them (vision.shoe_edges)
         alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, contrast=True)
         # the pair as the image's own colour model chooses it (by its boxes' whole colour, pair_colour_margin)
-        alt_kept = _choose([r for r in alt if r.kept], pair, cfg.pair_colour_margin, box_distance, reliable)
-        if box_distance is not None:
-            alt_kept = [replace(r, box_distance=box_distance(r)) if id(r) in cache else r for r in alt_kept]
+        alt_kept = choose_by_colour(alt)
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
-    if column is not None and len(kept) < 2 and not (kept and both is not None and both(kept[0])):
+    if column is not None and unpaired(kept):
         # still no pair: the refused tall regions cut at their feet (leg columns), with the image's own colour model,
         # then with the local background (below min_confidence the first pass is the local background's already)
         local_too = cfg.local_fallback and cfg.local_max_share < 1.0 and confidence >= cfg.min_confidence
@@ -864,7 +872,7 @@ def detect_shoes(
             if len(alt_kept) == 2:
                 candidates, seen, kept = alt, alt_seen, alt_kept
                 break
-    if (cfg.exposure_gains and len(kept) < 2 and not (kept and both is not None and both(kept[0]))
+    if (cfg.exposure_gains and unpaired(kept)
             and (look_place is not None or not cfg.exposure_place) and _has_value_bins(reference)):
         # no pair at this exposure: the image under other exposures (the value bins move), the most confident pair;
         # an H-S reference (the paper's, the plain look's) sees no exposure (hue and saturation do not move)
