@@ -162,3 +162,78 @@ def test_the_light_grey_runner_under_white_walls_is_found_on_the_simulator(reali
                     elsewhere[i] += 1
     assert on_target[0] <= 10 and on_target[1] >= 24
     assert elsewhere[1] <= elsewhere[0] + 1
+
+
+# Round 11 (issue 10, light shoes): the cue's flat objects. The scenes of tests/test_vision_recall.py (the simulator's
+# camera and mount, boxes drawn at known floor places on a blue carpet below a white wall).
+WHITE = (235, 235, 238)
+FLAT_OBJECTS = {  # (x, y [m] ahead and left of base_link, yaw [rad], (length, width, height) [m])
+    "mat 80 x 50 cm, 2 m ahead": (2.0, 0.0, 0.0, (0.8, 0.5, 0.008)),
+    "mat 80 x 50 cm, 1.2 m ahead": (1.2, 0.0, 0.0, (0.8, 0.5, 0.008)),
+    "mat 80 x 50 cm, 1.6 m ahead, turned": (1.6, 0.1, 0.4, (0.8, 0.5, 0.008)),
+    "sheet 100 x 70 cm": (2.2, 0.0, 0.2, (1.0, 0.7, 0.002)),
+    "box lid 60 x 40 x 5 cm": (1.8, 0.0, 0.0, (0.6, 0.4, 0.05)),
+    "box lid 60 x 40 x 5 cm, 2.4 m ahead, turned": (2.4, 0.2, 0.5, (0.6, 0.4, 0.05)),
+}
+
+
+def _white_wall_scene(info, rng: np.random.Generator) -> np.ndarray:
+    """The blue carpet with a white wall across the top quarter of the image (white the image's commonest colour)."""
+    from test_vision_recall import FLOOR, _noisy
+
+    img = _noisy(FLOOR, (info.height, info.width), rng)
+    img[: info.height // 4] = _noisy((228, 230, 232), (info.height // 4, info.width), rng)
+    return img
+
+
+@pytest.fixture(scope="module")
+def sim_camera():
+    """(CameraInfo, base_T_camera, K, D) of the simulator's camera, as tests/test_vision_recall.py's ``camera``."""
+    from fusetrack.messages import CameraInfo
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount
+    from fusetrack.vision.projection import camera_matrix, check_intrinsics
+
+    cfg = SimConfig()
+    c = cfg.camera
+    k, d = check_intrinsics(camera_matrix(c.fx, c.fy, c.cx, c.cy), c.distortion())
+    return CameraInfo(0, "camera_optical", c.width, c.height, k, d), camera_mount(cfg), k, d
+
+
+@pytest.mark.parametrize("name", sorted(FLAT_OBJECTS))
+def test_a_flat_object_of_the_shoes_colour_is_not_a_pair_of_shoes(sim_camera, name: str) -> None:
+    """A mat, a sheet or a box lid of the white shoes' colour on the carpet, nothing else: the cue's regions are its
+    corners (its interior is its own local floor), shoe-sized, with the floor beside and below; they belong to an
+    object of their colour that is not the floor's colour around them and much of which does not stand out
+    (``contrast_max_quiet``): no detection with the cue on. With that test off (None, Round 10's cue) the corners are
+    taken for a pair; the detector without the cue finds nothing either."""
+    from test_vision_recall import _draw_box, _front_end, _noisy
+
+    info, base_T_cam, k, d = sim_camera
+    rng = np.random.default_rng(3)
+    ref = reference_from_regions([_noisy(WHITE, (32, 32), rng)], bins=8, value=True)
+    x, y, yaw, size = FLAT_OBJECTS[name]
+    img = _white_wall_scene(info, rng)
+    _draw_box(img, base_T_cam, k, d, x, y, yaw, WHITE, size=size)
+    assert _front_end(sim_camera, ref, contrast_fallback=True).push(img) == []
+    assert _front_end(sim_camera, ref).push(img) == []
+    assert len(_front_end(sim_camera, ref, contrast_fallback=True, contrast_max_quiet=None).push(img)) == 1
+
+
+def test_white_shoes_in_front_of_a_white_mat_are_found_by_the_cue(sim_camera) -> None:
+    """White shoes 1.8 and 2.1 m ahead in front of a white mat (80 x 50 cm, 2.6 m ahead): the local background refuses
+    them (the mat is in their band), so without the cue there is no detection; with it, and the flat-object test on,
+    the shoes are found (Z_C within 0.15 m of their boxes' midpoint, less the heel offset, as the mat test of
+    tests/test_vision_recall.py asks) and the mat's corners are not taken."""
+    from test_vision_recall import SHOE, _draw_box, _front_end, _noisy, _z_error
+
+    info, base_T_cam, k, d = sim_camera
+    rng = np.random.default_rng(4)
+    ref = reference_from_regions([_noisy(WHITE, (32, 32), rng)], bins=8, value=True)
+    img = _white_wall_scene(info, rng)
+    _draw_box(img, base_T_cam, k, d, 2.6, 0.0, 0.3, WHITE, size=(0.8, 0.5, 0.008))
+    _draw_box(img, base_T_cam, k, d, 1.8, -0.12, 0.1, WHITE)
+    _draw_box(img, base_T_cam, k, d, 2.1, 0.12, -0.1, WHITE)
+    assert _front_end(sim_camera, ref, contrast_fallback=False).push(img) == []
+    dets = _front_end(sim_camera, ref, contrast_fallback=True).push(img)
+    assert len(dets) == 1 and _z_error(dets[0], 0.5 * (1.8 + 2.1) - 0.5 * SHOE[0], 0.0) < 0.15

@@ -58,3 +58,73 @@ def contrast_map(frame: ColourFrame, window_px: int, min_diff: int) -> NDArray[n
         out = hit if out is None else cv2.bitwise_or(out, hit)
     assert out is not None
     return out
+
+
+def quiet_extent(
+    hsv: NDArray[np.uint8],
+    colour_map: NDArray[np.uint8],
+    standout: NDArray[np.uint8],
+    bbox: tuple[int, int, int, int],
+    mask: NDArray[np.bool_],
+    min_diff: int,
+    margin: float,
+    reach: float,
+    open_px: int = 1,
+) -> float:
+    """How much of a flat object of its own colour a cue region is the visible end of (Round 11, the white mat):
+    the count of *quiet* pixels (not in ``standout``, their own local floor) of the object the region belongs to,
+    over the region's area [-]; ``inf`` when the region is mostly the floor's own colour.
+
+    ``hsv`` (H, W, 3) uint8 the image (OpenCV's 8-bit HSV, as :func:`contrast_map` reads it); ``colour_map`` (H, W)
+    uint8 0/1 the pixels of the reference's colours; ``standout`` (H, W) uint8 0/1 :func:`contrast_map` before any
+    opening; ``bbox`` (u0, v0, w, h) [px] and ``mask`` (h, w) bool the region. The floor is the median V and S of the
+    band beside and below the box (``margin`` × its larger side wide, as the local background's band) over its
+    quiet pixels (a contact shadow or the other shoe in it stands out; the floor does not); a pixel is of the floor's
+    colour when both its V and S are within ``min_diff`` of that. The object is the 8-connected set of pixels of the
+    reference's colours *not* of the floor's colour that touches the region's own such pixels, in the box's rows and
+    below (the trousers and a wall behind are above a shoe's top) and at most ``reach`` × its larger side beside and
+    below it, after an opening by an ``open_px`` square (the region's own pixels kept). A shoe's object is the shoe:
+    it stands out from the 64 px local floor everywhere (a shoe is smaller than the window), so few of its pixels are
+    quiet. A mat's corner belongs to the mat, whose interior is its own
+    local floor (the reason only its corners are in the contrast map) and not the floor's colour around the corner:
+    many quiet pixels. Grey shoes on tiles of a grey the reference shares: the tiles are the floor's colour, so the
+    object stops at the shoe."""
+    import cv2
+
+    u0, v0, w, h = bbox
+    hgt, wid = colour_map.shape
+    side = max(w, h)
+    m = max(2, int(round(margin * side)))
+    a0, a1, b1 = max(0, u0 - m), min(wid, u0 + w + m), min(hgt, v0 + h + m)
+    band = np.ones((b1 - v0, a1 - a0), bool)
+    band[:h, u0 - a0 : u0 - a0 + w] = False  # the box itself is not the floor
+    calm = band & (standout[v0:b1, a0:a1] == 0)
+    pick = calm if np.count_nonzero(calm) > 0 else band
+    if not np.any(pick):
+        return float("inf")  # no floor beside or below it in the image
+    v_floor = float(np.median(hsv[v0:b1, a0:a1, 2][pick]))
+    s_floor = float(np.median(hsv[v0:b1, a0:a1, 1][pick]))
+    r = max(2, int(round(reach * side)))
+    c0, c1, r1 = max(0, u0 - r), min(wid, u0 + w + r), min(hgt, v0 + h + r)
+    win = hsv[v0:r1, c0:c1]
+    near = (np.abs(win[:, :, 2].astype(np.int16) - v_floor) < min_diff) & (
+        np.abs(win[:, :, 1].astype(np.int16) - s_floor) < min_diff
+    )
+    obj = (colour_map[v0:r1, c0:c1] != 0) & ~near
+    seed = np.zeros_like(obj)
+    seed[:h, u0 - c0 : u0 - c0 + w] = mask
+    area = int(np.count_nonzero(seed))
+    seed &= obj
+    if area == 0 or 2 * int(np.count_nonzero(seed)) < area:
+        return float("inf")  # the region is mostly the colour of the floor around it: not an object on that floor
+    if open_px > 1:
+        # thin links cut (tile grout, a plank gap, shading lines of the shoe's colour would join the shoe to the
+        # other shoe and to the dark trouser legs, whose own local floor is themselves); the region's pixels kept
+        kernel = np.ones((open_px, open_px), np.uint8)
+        obj = cv2.morphologyEx(obj.view(np.uint8), cv2.MORPH_OPEN, kernel).view(bool) | seed
+    _, labels = cv2.connectedComponents(obj.view(np.uint8), connectivity=8)
+    ids = np.unique(labels[seed])
+    ids = ids[ids > 0]
+    member = np.isin(labels, ids)
+    quiet = member & (standout[v0:r1, c0:c1] == 0)
+    return float(np.count_nonzero(quiet)) / area

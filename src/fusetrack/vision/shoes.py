@@ -217,6 +217,18 @@ class ShoeConfig(BaseModel):
     # chair legs has the wall (dev light precision 0.937 at 1, 0.955 / 0.959 / 0.959 at 0.95 / 0.9 / 0.8,
     # recall 0.890 / 0.883 / 0.879 / 0.866) [-]
     contrast_max_above_share: float = Field(0.9, gt=0, le=1)
+    # ... and a cue region is not the end of a flat object of its colour (Round 11, the white mat; vision.shoe_edges.
+    # quiet_extent): the pixels of that object (the reference's colours, not the floor's colour around the region,
+    # connected to it, in its rows and below, at most contrast_object_reach x its larger side beside and below) that
+    # do not stand out from the local floor (a mat's interior is its own local floor) at most this many times the
+    # region's area. Dev light (front end alone): recall / precision 0.879 / 0.959 at None, 0.873 / 0.960 at 2 (grey
+    # trainers on grey tiles, crossing 5: 0.28 -> 0.21), 0.874 / 0.959 at 3; the test's mat corners at 3.9-4.3 [-].
+    # None: off (Round 10's cue).
+    contrast_max_quiet: float | None = Field(2.0, ge=0)
+    # ... that far beside and below the region, in its larger side (the mat's corners: 1.5-1.6 at 0.5, 2.3-2.5 at 1,
+    # 3.9-4.3 at 2, 4.9-5.1 at 3; dev light recall 0.874 at 0.5 with the limit 1, 0.873 at 1 with 1.5, 0.874 at 3
+    # with 3) [-].
+    contrast_object_reach: float = Field(2.0, gt=0)
     # Leg columns (Round 10, vision.leg_column): a region taller than a shoe at its contact (the shoe joined to
     # trousers of its colour, or to their dark shading, and often the wall behind) is cut at its feet: the dips of
     # its bottom profile, each the region's pixels from that contact up the shape prior's envelope height, kept as
@@ -386,7 +398,8 @@ def _find(
         from fusetrack.vision.shoe_edges import contrast_map
 
         colour_map = binary.copy()
-        binary &= contrast_map(frame, cfg.contrast_window_px, cfg.contrast_min_diff)
+        standout = contrast_map(frame, cfg.contrast_window_px, cfg.contrast_min_diff)
+        binary &= standout
         binary = _clean(binary, cfg.contrast_open_px)
     else:
         binary = _clean(binary, cfg.morph_kernel_px)
@@ -434,6 +447,13 @@ def _find(
             rows = max(2, int(round(cfg.local_margin * max(w, h))))
             above = colour_map[max(0, v0 - rows) : v0, u0 : u0 + w]
             kept = above.size > 0 and float(np.count_nonzero(above)) / above.size <= cfg.contrast_max_above_share
+        if kept and contrast and cfg.contrast_max_quiet is not None:
+            # a shoe, not the corner of a flat object of its colour (a mat): vision.shoe_edges.quiet_extent
+            from fusetrack.vision.shoe_edges import quiet_extent
+
+            quiet = quiet_extent(frame.hsv, colour_map, standout, (u0, v0, w, h), sub.view(bool), cfg.contrast_min_diff,
+                                 cfg.local_margin, cfg.contrast_object_reach, cfg.contrast_open_px)
+            kept = quiet <= cfg.contrast_max_quiet
         # the region as made above when nothing was added to it (most candidates: not kept, no whole-shoe test)
         out.append(region if not kept and whole_dist is None else
                    ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
