@@ -16,9 +16,10 @@ reference's own colours (the reference's back-projection at least ``contrast_ref
 and runs the regions of that map through every test of the local background (the shape prior, the object height,
 the border, the solidity, the box fill, a band beside and below that is floor; at least ``contrast_min_height`` of the
 envelope's height, not a sole's strip; at most ``contrast_max_above_share`` of the reference's colours above it, not
-a wall's foot) and the identity test: the region's
-H-S (+ value) histogram at most ``max_colour_distance`` (Bhattacharyya) from the part of the reference the map can
-show. Only in frames where neither the image's colour model nor the local background gave a pair.
+a wall's foot; not the corner of a flat object of its colour, :func:`quiet_extent`, ``contrast_max_quiet``) and the
+identity test: the region's H-S (+ value) histogram at most ``max_colour_distance`` (Bhattacharyya) from the part of
+the reference the map can show. Only in frames where neither the image's colour model nor the local background gave
+a pair.
 """
 
 from __future__ import annotations

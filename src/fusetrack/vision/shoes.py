@@ -188,7 +188,9 @@ class ShoeConfig(BaseModel):
     # D_B >= 0.3 rejected as often on dev and the new held-out set, one frame less of 357 on the old; dark and
     # coloured references never run it (light share <= 0.29). Off by default: a white mat (80 x 50 cm) on the floor
     # below a white wall is taken for a pair of shoes (tests/test_vision_recall.py): its interior is its own local
-    # floor, its corners stand out and are shoe-sized. True: on.
+    # floor, its corners stand out and are shoe-sized. Round 11 refuses those (contrast_max_quiet) and keeps it off:
+    # fresh held out light 0.545 / 0.921 -> 0.659 / 0.931, no second-person frame lost on dev, the fresh set or the
+    # new held-out set, one of 102 on the old held-out set (close to the trousers). True: on.
     contrast_fallback: bool = False
     # ... the local floor: the median of V and of S over a square this wide around each pixel (about 2 shoes at
     # 1.5 m; dev light recall 0.885 at 96) [px]
