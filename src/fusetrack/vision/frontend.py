@@ -32,6 +32,7 @@ from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import ConfidenceWeightedEvidence, Detection
 from fusetrack.vision.colour import ColourFrame, check_image, check_reference, remember
 from fusetrack.vision.leg_column import foot_pieces
+from fusetrack.vision.negatives import NegativeMemory
 from fusetrack.vision.projection import (
     box_silhouette_areas,
     check_intrinsics,
@@ -46,6 +47,7 @@ from fusetrack.vision.shoes import (
     ShoeRegion,
     colour_frame,
     detect_shoes,
+    light_share,
     likelihood_table,
 )
 
@@ -392,6 +394,12 @@ class VisionFrontEnd:
         self.last_direction_source: str | None = None
         self._prior: ShoePrior | None = None  # the shape prior's tables (vision.shoe_prior), made on first use
         self._envelopes: dict[tuple[int, int, int, int], Envelope] = {}  # this image's, by bbox (_envelope)
+        #: Boxes of shoes that are not the target's, remembered across push's images (ShoeConfig.negative_model;
+        #: value-bin references only, so the plain look's H-S front end is the one before it); None: off.
+        self.negatives: NegativeMemory | None = None
+        if (self.config.shoes.negative_model and self.reference.shape[0] == self.reference.shape[1] + 1
+                and light_share(self.reference) < self.config.shoes.negative_max_light_share):
+            self.negatives = NegativeMemory(self.reference, self.config.shoes, self._shoe_area)
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -720,14 +728,33 @@ class VisionFrontEnd:
             raise InputError(f"image: {shape[1]}x{shape[0]} px, camera_info says {self.width}x{self.height}")
         return frame if isinstance(image, ColourFrame) else ColourFrame(pixels, self.config.shoes.bins)
 
-    def detect(self, image: object, look_place: object | None = None) -> ShoeDetection | None:
+    def detect(self, image: object, look_place: object | None = None,
+               stamp_ns: int | None = None) -> ShoeDetection | None:
         """The target's shoes in ``image`` (Image, CompressedImage, (H, W, 3) uint8 BGR or its :meth:`frame`), or
         None. ``look_place``: the exposure looks' place test (``detect_shoes``'s; :meth:`push` makes it from a
-        :class:`TargetPlace`)."""
+        :class:`TargetPlace`). ``stamp_ns``: the image's stamp, given by :meth:`push`; with it and
+        :attr:`negatives` the boxes remembered as not the target's are refused, and this image's are learned."""
         self._envelopes.clear()
         column = self if self.config.shoes.leg_column else None  # the leg columns' FootCutter
-        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair,
-                            self._both, self._shoe_box, self._shoe_area, look_place, column)
+        frame = self.frame(image)
+        memory = self.negatives if stamp_ns is not None else None
+        if memory is None:
+            return detect_shoes(frame, self.reference, self.config.shoes, self._accept, self._pair,
+                                self._both, self._shoe_box, self._shoe_area, look_place, column)
+        memory.start(frame, stamp_ns)
+
+        def accept(region: ShoeRegion) -> bool:
+            return self._accept(region) and not memory.refuses(region)
+
+        def run() -> ShoeDetection | None:
+            return detect_shoes(frame, self.reference, self.config.shoes, accept, self._pair,
+                                self._both, self._shoe_box, self._shoe_area, look_place, column)
+
+        det = run()
+        added = memory.learn(self._pair if self.config.shoes.negative_pairs else None)
+        if added and det is not None and any(memory.refuses(r) for r in det.regions):
+            det = run()  # a region of the pair taken is one just remembered (read far worse than another): again
+        return det
 
     def _look_place(self, place: TargetPlace, laser_pose_world: Pose2D, direction: float | None):  # noqa: ANN202
         """The exposure looks' place test (``ShoeConfig.exposure_place``): a look's pair is taken only when its Z_C
@@ -790,7 +817,7 @@ class VisionFrontEnd:
         look_place = None
         if target_place_world is not None and laser_pose_world is not None and cfg.shoes.exposure_gains:
             look_place = self._look_place(target_place_world, laser_pose_world, direction)
-        det = self.detect(image, look_place)
+        det = self.detect(image, look_place, stamp)
         self.last = det
         if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):
             return []

@@ -147,6 +147,35 @@ class ShoeConfig(BaseModel):
     # 0.731 / 0.941 at 0, 0.740 / 0.953 at 0.05, 0.739 / 0.951 at 0.1). Of the target's kept regions on the dev set
     # 10 % fill less than 0.043 of their envelope, of the kept regions not on a shoe half less than 0.052 [-].
     pair_colour_min_fill: float = Field(0.05, ge=0, le=1)
+    # Not the target (Round 11, vision.negatives): the front end remembers, over the last negative_memory_s, the box
+    # histograms (box_histogram) of kept regions that read far worse against the whole reference than the frame's
+    # best-reading region (the other person's shoes beside the target's), and refuses a region whose box is nearer
+    # one of them than the whole reference. Value-bin references only (the plain look's H-S never sees it). False: off.
+    negative_model: bool = False
+    # ... a region is remembered when its box distance is at least this above the frame's lowest (of regions
+    # filling pair_colour_min_fill of their envelope): dev, kept regions of the target / the other person / clutter
+    # so remembered at 0.2: dark 40 / 63 / 61, light 43 / 4 / 84; at 0.3: dark 4 / 33 / 15, light 5 / 1 / 7 [-];
+    negative_gap: float = Field(0.3, gt=0, le=1)
+    # ... and only two such regions that can be one person's feet (the caller's pair test): one shoe of the
+    # target's reading badly (partly hidden, in shadow) has no partner [-];
+    negative_pairs: bool = True
+    # ... of regions of at least this many pixels (a box distance from a few dozen pixels is noise: a 45 px speck of
+    # a one-bin dark reference read 0.0 and made the target's own pair "far worse"; dev, reliable kept regions: the
+    # target's 1st percentile 179-333 px per class, the clutter's median 79-112 px) [px];
+    negative_min_area_px: int = Field(150, ge=0)
+    # ... and only for references with less than this share in the light value bins (vision.shoes.light_share): a
+    # light target's shoe breaks into fragments whose boxes read 0.2-0.6 apart (Round 4), and session 11's sets lost
+    # 4 and 8 light frames to fragments of the target's own shoes remembered as a pair; its second person is
+    # rejected in 0.97-1.0 of frames without it [-].
+    negative_max_light_share: float = Field(0.5, ge=0, le=1)
+    # ... refused when its box's D_B to a remembered box is below its box distance minus this (dev: the second
+    # person rejected as often from 0.05 to 0.2, one frame less at 0.25; the target's close-to-the-trousers frames
+    # lost 4 / 3 / 1 / 0 at 0.05 / 0.1 / 0.15 / 0.2, before negative_max_light_share) [-];
+    negative_margin: float = Field(0.15, ge=0, le=1)
+    # ... remembered this long (the evaluator sees every 10th frame, 0.67 s apart; a crossing lasts 5-10 s) [s];
+    negative_memory_s: float = Field(5.0, gt=0)
+    # ... and at most this many remembered boxes, the newest kept [-].
+    negative_max: int = Field(8, ge=1)
     # Exposure looks (Round 8): the value bins are absolute grey levels, and auto-exposure, the light's drift and
     # vignetting scale a frame's grey levels by 0.4-2 (sim: gain 0.6-1.8 x light 0.85-1.15 x vignetting 0.65-1), so
     # a grey upper at 120 can be at 62 on a bright tiled floor, in the floor's and the walls' value bin. When no
@@ -714,9 +743,16 @@ def _paired_regions(kept: list[ShoeRegion], pair: Callable[[ShoeRegion, ShoeRegi
 
 def _box_distance(frame: ColourFrame, value: bool, region: ShoeRegion, margin: float,
                   distance_to_whole: Callable[[ArrayLike], float]) -> float:
-    """D_B [0, 1] to the whole reference of ``region`` 's box with what the floor around it explains taken out: the
-    region's own pixels, plus per bin the box's other pixels beyond their count expected from the band beside and
-    below the box (``margin`` × its larger side, as :func:`_local_share`) at the band's colour distribution."""
+    """D_B [0, 1] to the whole reference of ``region`` 's box with what the floor around it explains taken out
+    (:func:`box_histogram`)."""
+    return distance_to_whole(box_histogram(frame, value, region, margin))
+
+
+def box_histogram(frame: ColourFrame, value: bool, region: ShoeRegion, margin: float) -> NDArray[np.float64]:
+    """Pixel counts per bin (the reference's shape, not normalised) of ``region`` 's box with what the floor around
+    it explains taken out: the region's own pixels, plus per bin the box's other pixels beyond their count expected
+    from the band beside and below the box (``margin`` × its larger side, as :func:`_local_share`) at the band's
+    colour distribution."""
     u0, v0, w, h = region.bbox
     hgt, wid = frame.shape
     m = max(2, int(round(margin * max(w, h))))
@@ -728,7 +764,7 @@ def _box_distance(frame: ColourFrame, value: bool, region: ShoeRegion, margin: f
     rest = box - own  # the box's pixels outside the region, per bin
     if band.sum() > 0:
         rest = rest - (n_box - region.area) * band / band.sum()
-    return distance_to_whole(own + np.clip(rest, 0.0, None))
+    return own + np.clip(rest, 0.0, None)
 
 
 def _with_box_distances(det: ShoeDetection, frame: ColourFrame, reference: ArrayLike,
