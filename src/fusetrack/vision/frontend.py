@@ -817,7 +817,9 @@ class VisionFrontEnd:
         look_place = None
         if target_place_world is not None and laser_pose_world is not None and cfg.shoes.exposure_gains:
             look_place = self._look_place(target_place_world, laser_pose_world, direction)
-        det = self.detect(image, look_place, stamp)
+        # the memory of not-the-target boxes (ShoeConfig.negative_model) forgets by the stamp: none without one
+        known = stamp_ns is not None or getattr(image, "stamp_ns", None) is not None
+        det = self.detect(image, look_place, stamp if known else None)
         self.last = det
         if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):
             return []

@@ -150,7 +150,9 @@ class ShoeConfig(BaseModel):
     # Not the target (Round 11, vision.negatives): the front end remembers, over the last negative_memory_s, the box
     # histograms (box_histogram) of kept regions that read far worse against the whole reference than the frame's
     # best-reading region (the other person's shoes beside the target's), and refuses a region whose box is nearer
-    # one of them than the whole reference. Value-bin references only (the plain look's H-S never sees it). False: off.
+    # one of them than the whole reference. Value-bin references only (the plain look's H-S never sees it). False: off,
+    # the default (dev: the second person at D_B >= 0.3 rejected 0.944 -> 0.954; the fresh held-out set: no gain, dark
+    # recall -0.008, a fragmented shoe of the target's remembered as a pair; docs/vision.md, Round 11).
     negative_model: bool = False
     # ... a region is remembered when its box distance is at least this above the frame's lowest (of regions
     # filling pair_colour_min_fill of their envelope): dev, kept regions of the target / the other person / clutter
