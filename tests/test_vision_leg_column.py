@@ -231,3 +231,72 @@ def test_bad_input_with_the_leg_columns_on(bgr: tuple[int, int, int]) -> None:
         with pytest.raises(InputError, match=message) as err:
             fe.push(image)
         assert "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------- the feet's identity: the trousers (Round 11)
+def test_trouser_boxes_in_closed_form() -> None:
+    """The stub's rows: h metres 100·h px above the contact, a leg 12 px wide: the band 0.25-0.6 m above contact
+    (100, 300) is rows 240-275, one leg width (12 px, ±6) about u = 100; at the image's top it is cut there; a contact
+    whose band cannot be projected gives no box."""
+    from fusetrack.vision.trousers import trouser_boxes
+
+    leg_row = StubCamera().leg_row
+    assert trouser_boxes([(100.0, 300.0)], leg_row, HEIGHTS, 1.0, (480, 640)) == [(94, 240, 13, 36)]
+    assert trouser_boxes([(100.0, 50.0)], leg_row, HEIGHTS, 1.0, (480, 640)) == [(94, 0, 13, 26)]
+    assert trouser_boxes([(3.0, 300.0)], leg_row, HEIGHTS, 0.5, (480, 640)) == [(0, 240, 7, 36)]  # cut at u = 0
+
+    def nowhere(u: float, v: float, h: float) -> None:
+        return None
+
+    assert trouser_boxes([(100.0, 300.0)], nowhere, HEIGHTS, 1.0, (480, 640)) == []
+
+
+def test_pooled_trouser_histogram_weights_each_box_by_its_pixels() -> None:
+    from fusetrack.vision.trousers import pooled_histogram
+
+    hists = {(0, 0, 2, 5): np.array([1.0, 0.0]), (10, 0, 6, 5): np.array([0.0, 1.0])}  # 10 and 30 px
+    assert pooled_histogram(hists.__getitem__, list(hists)) == pytest.approx([0.25, 0.75])
+    assert pooled_histogram(hists.__getitem__, []) is None
+
+
+def test_trouser_model_starts_empty_and_votes() -> None:
+    """Nothing before ``min_frames``; then a band matches when within the distance of at least ``share`` of the last
+    ``window`` bands: disjoint histograms are at D_B 1, equal ones at 0, so the closed form is a count."""
+    from fusetrack.vision.trousers import TrouserModel
+
+    x, y = np.array([0.5, 0.5, 0.0, 0.0]), np.array([0.0, 0.0, 0.5, 0.5])
+    model = TrouserModel(min_frames=3, window=4, share=0.5)
+    for _ in range(2):
+        model.add(x)
+    assert model.matches(x, 0.1) is None and not model.learned
+    model.add(x)
+    model.add(y)  # one frame learned from something else: 3 of 4 bands are x
+    assert model.distances(y).tolist() == pytest.approx([1.0, 1.0, 1.0, 0.0])
+    assert model.matches(x, 0.1) is True and model.matches(y, 0.1) is False
+    for _ in range(3):
+        model.add(y)  # the window (4) now holds y only: the old x frames are forgotten
+    assert model.matches(y, 0.1) is True and model.matches(x, 0.1) is False
+    assert model.frames == 7
+
+
+def test_the_trousers_model_runs_only_for_the_leg_columns_on_a_value_bin_reference() -> None:
+    """The plain look's H-S reference never gets one (its detector is the paper's, bit for bit); nor a value-bin one
+    without the leg columns, or without a distance."""
+    from fusetrack.sim.camera import SimCamera
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
+    from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
+    from fusetrack.vision.shoes import ShoeConfig
+
+    cfg = SimConfig()
+    ctor = (SimCamera(cfg.camera).camera_info(0), camera_mount(cfg), laser_mount_pose2d(cfg))
+    hs, value = np.ones((8, 8)), np.ones((9, 8))
+    on = ShoeConfig(leg_column=True, leg_trousers_max_distance=0.3)
+
+    def model(ref: np.ndarray, shoes: ShoeConfig) -> object:
+        return VisionFrontEnd(*ctor, ref, VisionConfig(shoes=shoes)).trousers
+
+    assert model(hs, on) is None
+    assert model(value, ShoeConfig(leg_trousers_max_distance=0.3)) is None
+    assert model(value, ShoeConfig(leg_column=True, leg_trousers_max_distance=None)) is None
+    assert model(value, on) is not None and not model(value, on).learned

@@ -48,6 +48,7 @@ from fusetrack.vision.shoes import (
     detect_shoes,
     likelihood_table,
 )
+from fusetrack.vision.trousers import TrouserModel, pooled_histogram, trouser_boxes
 
 #: §5.1 calibration error (mean 1.17 cm laser-vs-vision distance → Rayleigh σ) [m]; as experiments.noise_model.
 CALIBRATION_STD_M = 0.0117 / math.sqrt(math.pi / 2.0)
@@ -392,6 +393,12 @@ class VisionFrontEnd:
         self.last_direction_source: str | None = None
         self._prior: ShoePrior | None = None  # the shape prior's tables (vision.shoe_prior), made on first use
         self._envelopes: dict[tuple[int, int, int, int], Envelope] = {}  # this image's, by bbox (_envelope)
+        sc = self.config.shoes
+        #: The target's trousers, learned on line (``ShoeConfig.leg_trousers_max_distance``, vision.trousers): only
+        #: with the leg columns and a value-bin reference (the realistic look's); None otherwise.
+        self.trousers: TrouserModel | None = None
+        if sc.leg_column and sc.leg_trousers_max_distance is not None and ref.shape[0] == ref.shape[1] + 1:
+            self.trousers = TrouserModel(sc.leg_trousers_min_frames, sc.leg_trousers_window, sc.leg_trousers_share)
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -704,6 +711,44 @@ class VisionFrontEnd:
         return foot_pieces(region.mask, region.bbox, self, sc.leg_check_heights_m, sc.leg_window, sc.leg_span_min,
                            sc.leg_span_max, sc.leg_max_feet, self.width, sc.leg_min_width)
 
+    def trouser_histogram(self, frame: ColourFrame, regions: tuple[ShoeRegion, ...] | list[ShoeRegion]
+                          ) -> NDArray[np.float64] | None:
+        """The H-S + value histogram (sum 1) of the trousers above shoe ``regions`` in ``frame``: each region's band
+        (:func:`fusetrack.vision.trousers.trouser_boxes`, above its bottom-centre pixel), pooled; None when no band
+        is in the image."""
+        sc = self.config.shoes
+        contacts = [(r.bbox[0] + 0.5 * r.bbox[2], r.bbox[1] + r.bbox[3] - 0.5) for r in regions]
+        boxes = trouser_boxes(contacts, self.leg_row, sc.leg_trousers_heights_m, sc.leg_trousers_width, frame.shape)
+        return pooled_histogram(lambda box: frame.histogram(True, None, box), boxes)
+
+    def same_person(self, frame: ColourFrame, regions: list[ShoeRegion]) -> bool:
+        """Whether the cut's feet ``regions`` can be the target's by the trousers above each of them (``ShoeConfig.
+        leg_trousers_max_distance``; :class:`fusetrack.vision.leg_column.FootCutter`): always without the model; before
+        it is learned, as ``leg_trousers_required`` says."""
+        sc = self.config.shoes
+        if self.trousers is None:
+            return True
+        if not self.trousers.learned:
+            return not sc.leg_trousers_required
+        # each foot on its own: a pair of one foot of each person (the two side by side at a crossing) pools to
+        # something between the two people's trousers
+        for region in regions:
+            hist = self.trouser_histogram(frame, [region])
+            if hist is None or not self.trousers.matches(hist, sc.leg_trousers_max_distance):  # type: ignore[arg-type]
+                return False
+        return True
+
+    def _learn_trousers(self, frame: ColourFrame, det: ShoeDetection | None) -> None:
+        """The trousers above the pair of shoes found are the target's: a pair found by its colour in an image whose
+        colours tell the shoes from the floor (``min_confidence``), or the cut's pair (which matched them, or came
+        before they were learned); not a pair of another exposure (``exposure_gains``)."""
+        if (self.trousers is None or det is None or det.exposure_gain != 1.0 or len(det.regions) != 2
+                or (not det.leg_column and det.confidence < self.config.shoes.min_confidence)):
+            return
+        hist = self.trouser_histogram(frame, det.regions)
+        if hist is not None:
+            self.trousers.add(hist)
+
     # ------------------------------------------------------------------ per image
     def frame(self, image: object) -> ColourFrame:
         """The :class:`~fusetrack.vision.colour.ColourFrame` of ``image`` (Image, CompressedImage, (H, W, 3) uint8
@@ -726,8 +771,11 @@ class VisionFrontEnd:
         :class:`TargetPlace`)."""
         self._envelopes.clear()
         column = self if self.config.shoes.leg_column else None  # the leg columns' FootCutter
-        return detect_shoes(self.frame(image), self.reference, self.config.shoes, self._accept, self._pair,
-                            self._both, self._shoe_box, self._shoe_area, look_place, column)
+        frame = self.frame(image)
+        det = detect_shoes(frame, self.reference, self.config.shoes, self._accept, self._pair,
+                           self._both, self._shoe_box, self._shoe_area, look_place, column)
+        self._learn_trousers(frame, det)
+        return det
 
     def _look_place(self, place: TargetPlace, laser_pose_world: Pose2D, direction: float | None):  # noqa: ANN202
         """The exposure looks' place test (``ShoeConfig.exposure_place``): a look's pair is taken only when its Z_C

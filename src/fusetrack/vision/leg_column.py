@@ -51,6 +51,11 @@ class FootCutter(Protocol):
     def feet(self, region: object) -> list[tuple[tuple[int, int, int, int], NDArray[np.bool_]]]:
         """:func:`foot_pieces` of a :class:`~fusetrack.vision.shoes.ShoeRegion` (none when it is not tall)."""
 
+    def same_person(self, frame: object, regions: list) -> bool:
+        """Whether the pair of feet ``regions`` (two :class:`~fusetrack.vision.shoes.ShoeRegion`) in ``frame`` (the
+        image's :class:`~fusetrack.vision.colour.ColourFrame`) can be the target's (the front end's: the trousers
+        above them, :mod:`fusetrack.vision.trousers`)."""
+
 
 def bottom_profile(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
     """(w,) per column of ``mask`` (h, w) the row of its lowest True pixel, −1 for an empty column."""

@@ -248,6 +248,27 @@ class ShoeConfig(BaseModel):
     # ... and the leg columns' look gives a pair only when one pair of its kept regions can be the feet (more than
     # two regions in accepted pairs: the other person's legs of the same colour, or clutter; no guess).
     leg_unique_pair: bool = True
+    # ... and (Round 11, vision.trousers) the target's trousers as the feet's identity: the front end learns them from
+    # the frames where it found the target's shoes by their colour (not by the cut), as the histogram of a band of
+    # each leg from leg_trousers_heights_m[0] to [1] above the shoe's floor contact (above the hem at 0.10 m, below
+    # the hip at 0.8 m), leg_trousers_width leg widths wide; the cut's pair is then taken only when the trousers
+    # above each of its feet are within leg_trousers_max_distance (D_B) of them (each foot alone: a pair of one foot
+    # of each person pools to something between their trousers). Dev (Round 11): the target's own cut feet at D_B
+    # 0.16 median, 0.44 90th percentile; the false ones 0.58-1; the other people's true bands 0.33 at their 5th
+    # percentile (most below it wear the target's trousers). None: no identity (Round 10's cut) [-];
+    leg_trousers_max_distance: float | None = Field(0.3, gt=0, le=1)
+    leg_trousers_heights_m: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)],
+                                  Annotated[float, Field(gt=0, allow_inf_nan=False)]] = (0.25, 0.6)
+    leg_trousers_width: float = Field(1.0, gt=0)
+    # ... learned from this many frames before it says anything (a frame: one pair of the target's shoes; the cut's
+    # pairs count, so the model learns from the frames the cut finds the target alone in) [-];
+    leg_trousers_min_frames: int = Field(3, ge=1)
+    # ... a pair's band matches when within leg_trousers_max_distance of at least leg_trousers_share of the last
+    # leg_trousers_window frames' bands (a vote: a few frames learned from a false pair do not move it) [-];
+    leg_trousers_window: int = Field(30, ge=1)
+    leg_trousers_share: float = Field(0.5, gt=0, le=1)
+    # ... and before that: True, the cut gives nothing (no identity, no feet); False, the cut as without it [-].
+    leg_trousers_required: bool = False
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
@@ -308,6 +329,8 @@ class ShoeDetection:
     region_points: NDArray[np.float64] | None = None
     #: The exposure gain of the look that found these shoes (``ShoeConfig.exposure_gains``); 1: the image as it is.
     exposure_gain: float = 1.0
+    #: Found by the leg columns' cut (``ShoeConfig.leg_column``): its regions are feet cut from taller regions.
+    leg_column: bool = False
 
     @property
     def midpoint(self) -> NDArray[np.float64]:
@@ -843,6 +866,7 @@ def detect_shoes(
         return len(chosen) < 2 and not (chosen and both is not None and both(chosen[0]))
 
     kept = choose_by_colour(candidates)
+    by_column = False  # the pair is the leg columns' cut's
     if (cfg.local_fallback and confidence >= cfg.min_confidence and cfg.local_max_share < 1.0
             and unpaired(kept)):
         # no pair from the image's own colour model: the local background's (each region against its surroundings)
@@ -865,12 +889,11 @@ def detect_shoes(
         looks = (False, True) if local_too else (False,)
         for force in looks:
             alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, force_local=force, column=column)
-            alt_ok = [r for r in alt if r.kept]
-            if cfg.leg_unique_pair and pair is not None and _paired_regions(alt_ok, pair) > 2:
+            if cfg.leg_unique_pair and pair is not None and _paired_regions([r for r in alt if r.kept], pair) > 2:
                 continue  # more than one pair of feet could be the shoes (the other person's legs too): no guess
-            alt_kept = _choose(alt_ok, pair, cfg.pair_colour_margin, box_distance, reliable)
-            if len(alt_kept) == 2:
-                candidates, seen, kept = alt, alt_seen, alt_kept
+            alt_kept = choose_by_colour(alt)
+            if len(alt_kept) == 2 and column.same_person(frame, alt_kept):
+                candidates, seen, kept, by_column = alt, alt_seen, alt_kept, True
                 break
     if (cfg.exposure_gains and unpaired(kept)
             and (look_place is not None or not cfg.exposure_place) and _has_value_bins(reference)):
@@ -932,4 +955,5 @@ def detect_shoes(
         candidates=tuple(candidates),
         merged=merged,
         region_points=np.array(points) if len(kept) == 2 else None,
+        leg_column=by_column,
     )
