@@ -189,7 +189,8 @@ def test_black_on_black_shoes_are_found_at_the_bottom_of_the_legs(realistic_came
     (their region is the trousers'). One frame a second of 60 s through two front ends, the leg columns off and on.
     Truth: the walkers' positions, Z_C put into the world with the true laser pose. Off: no detection within 0.3 m
     of the target. On: detections only added in frames where the other has none, each within 0.3 m of the target
-    (measured: 30 of 60 frames, 0.003-0.25 m), and the frames with a detection off are the same detection on (the
+    (measured: 30 of 60 frames, 0.003-0.25 m, with Round 10's cut; 25, within 0.07 m, with the trousers as the feet's
+    identity, the default since Round 11), and the frames with a detection off are the same detection on (the
     other person's frames unchanged)."""
     from fusetrack.vision.shoes import ShoeConfig
 
@@ -240,15 +241,37 @@ def test_trouser_boxes_in_closed_form() -> None:
     whose band cannot be projected gives no box."""
     from fusetrack.vision.trousers import trouser_boxes
 
-    leg_row = StubCamera().leg_row
-    assert trouser_boxes([(100.0, 300.0)], leg_row, HEIGHTS, 1.0, (480, 640)) == [(94, 240, 13, 36)]
-    assert trouser_boxes([(100.0, 50.0)], leg_row, HEIGHTS, 1.0, (480, 640)) == [(94, 0, 13, 26)]
-    assert trouser_boxes([(3.0, 300.0)], leg_row, HEIGHTS, 0.5, (480, 640)) == [(0, 240, 7, 36)]  # cut at u = 0
+    def boxes(u: float, v: float, width: float) -> list:
+        stub = StubCamera()
+        rows = (stub.leg_row(u, v, HEIGHTS[0]), stub.leg_row(u, v, HEIGHTS[1]))
+        return trouser_boxes([(u, v)], [rows], width, (480, 640))
 
-    def nowhere(u: float, v: float, h: float) -> None:
-        return None
+    assert boxes(100.0, 300.0, 1.0) == [(94, 240, 13, 36)]
+    assert boxes(100.0, 50.0, 1.0) == [(94, 0, 13, 26)]
+    assert boxes(3.0, 300.0, 0.5) == [(0, 240, 7, 36)]  # cut at u = 0
+    assert trouser_boxes([(100.0, 300.0)], [None], 1.0, (480, 640)) == []
 
-    assert trouser_boxes([(100.0, 300.0)], nowhere, HEIGHTS, 1.0, (480, 640)) == []
+
+def test_the_front_ends_leg_rows_are_its_leg_row_of_each_pixel() -> None:
+    """``VisionFrontEnd.leg_rows`` (one projection for all, the trouser bands') gives ``leg_row`` (tested against
+    OpenCV above) of each pixel and height, and None above the horizon."""
+    from fusetrack.sim.camera import SimCamera
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
+    from fusetrack.vision.frontend import VisionFrontEnd
+
+    cfg = SimConfig()
+    info, mount = SimCamera(cfg.camera).camera_info(0), camera_mount(cfg)
+    fe = VisionFrontEnd(info, mount, laser_mount_pose2d(cfg), np.ones((9, 8)))
+    pixels = [(320.0, 300.0), (100.0, 400.0), (320.0, -400.0), (560.0, 200.0)]  # the third above the horizon
+    got = fe.leg_rows(pixels, HEIGHTS)
+    for (u, v), rows in zip(pixels, got, strict=True):
+        if fe.leg_row(u, v, HEIGHTS[0]) is None:
+            assert rows is None
+            continue
+        for h, (row, width) in zip(HEIGHTS, rows, strict=True):
+            assert (row, width) == pytest.approx(fe.leg_row(u, v, h), abs=1e-9)
+    assert got[2] is None and fe.leg_row(320.0, -400.0, 0.25) is None
 
 
 def test_pooled_trouser_histogram_weights_each_box_by_its_pixels() -> None:

@@ -718,8 +718,38 @@ class VisionFrontEnd:
         is in the image."""
         sc = self.config.shoes
         contacts = [(r.bbox[0] + 0.5 * r.bbox[2], r.bbox[1] + r.bbox[3] - 0.5) for r in regions]
-        boxes = trouser_boxes(contacts, self.leg_row, sc.leg_trousers_heights_m, sc.leg_trousers_width, frame.shape)
+        rows = self.leg_rows(contacts, sc.leg_trousers_heights_m)
+        boxes = trouser_boxes(contacts, rows, sc.leg_trousers_width, frame.shape)
         return pooled_histogram(lambda box: frame.histogram(True, None, box), boxes)
+
+    def leg_rows(self, pixels: list[tuple[float, float]], heights_m: tuple[float, ...]
+                 ) -> list[tuple[tuple[float, float], ...] | None]:
+        """:meth:`leg_row` of each pixel (u, v) at each of ``heights_m`` [m], in one back-projection and one
+        projection: per pixel a tuple of (v_row, width) [px], one per height, or None (above the horizon)."""
+        p = self.floor_points_base(np.asarray(pixels, np.float64).reshape(-1, 2))
+        ox, oy = self._camera_origin[0], self._camera_origin[1]
+        r = self.config.shoes.leg_radius_m
+        pts, index = [], []
+        for k, (x, y, _) in enumerate(p.tolist()):
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            dx, dy = x - ox, y - oy
+            d = math.hypot(dx, dy)
+            if d < 1e-6:
+                continue
+            nx, ny = -dy / d * r, dx / d * r  # across the line of sight, the leg's radius
+            for h in heights_m:
+                pts += [[x, y, h], [x + nx, y + ny, h], [x - nx, y - ny, h]]
+            index.append(k)
+        out: list[tuple[tuple[float, float], ...] | None] = [None] * len(p)
+        if not pts:
+            return out
+        uv = project_checked(self._camera_T_base.transform_points(np.array(pts)), self.K, self.D)
+        uv = uv.reshape(len(index), len(heights_m), 3, 2)
+        for i, k in enumerate(index):
+            if np.all(np.isfinite(uv[i])):
+                out[k] = tuple((float(q[0, 1]), float(abs(q[1, 0] - q[2, 0]))) for q in uv[i])
+        return out
 
     def same_person(self, frame: ColourFrame, regions: list[ShoeRegion]) -> bool:
         """Whether the cut's feet ``regions`` can be the target's by the trousers above each of them (``ShoeConfig.

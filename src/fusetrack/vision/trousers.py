@@ -25,27 +25,25 @@ from numpy.typing import NDArray
 
 from fusetrack.vision.colour import bhattacharyya_to
 
-#: A leg's band: (image row, leg width) [px] of a height above a floor contact (``ColumnGeometry.leg_row``).
-LegRow = Callable[[float, float, float], "tuple[float, float] | None"]
-
 
 def trouser_boxes(
     contacts: Sequence[tuple[float, float]],
-    leg_row: LegRow,
-    heights_m: tuple[float, float],
+    rows: Sequence[tuple[tuple[float, float], tuple[float, float]] | None],
     width: float,
     image_shape: tuple[int, int],
 ) -> list[tuple[int, int, int, int]]:
     """The image boxes (u0, v0, width, height) [px] of each shoe's trouser band: for each floor contact (u, v) [px]
-    (a shoe's bottom-centre pixel), the rows from ``heights_m[1]`` down to ``heights_m[0]`` above its floor point
-    [m], ``width`` × a trouser leg's image width there wide, centred on u; cut at the image (``image_shape`` (H, W));
-    a contact whose band cannot be projected, or falls outside the image, gives none."""
+    (a shoe's bottom-centre pixel) and its ``rows`` ((v_low, leg_low), (v_high, leg_high)): the image rows [px] of the
+    band's lower and upper heights above the contact's floor point and a trouser leg's image width there [px]
+    (``ColumnGeometry.leg_row``; None: not projected), the rows from v_high down to v_low, ``width`` × the mean leg
+    width wide, centred on u; cut at the image (``image_shape`` (H, W)). A contact without rows, or whose band falls
+    outside the image, gives none."""
     hgt, wid = image_shape
     out = []
-    for u, v in contacts:
-        lo, hi = leg_row(u, v, heights_m[0]), leg_row(u, v, heights_m[1])
-        if lo is None or hi is None:
+    for (u, _), band in zip(contacts, rows, strict=True):
+        if band is None:
             continue
+        lo, hi = band
         half = 0.25 * width * (lo[1] + hi[1])  # half the mean of the two rows' leg widths [px]
         u0, u1 = max(0, int(round(u - half))), min(wid, int(round(u + half)) + 1)
         v0, v1 = max(0, int(round(hi[0]))), min(hgt, int(round(lo[0])) + 1)
