@@ -189,7 +189,8 @@ def test_black_on_black_shoes_are_found_at_the_bottom_of_the_legs(realistic_came
     (their region is the trousers'). One frame a second of 60 s through two front ends, the leg columns off and on.
     Truth: the walkers' positions, Z_C put into the world with the true laser pose. Off: no detection within 0.3 m
     of the target. On: detections only added in frames where the other has none, each within 0.3 m of the target
-    (measured: 30 of 60 frames, 0.003-0.25 m), and the frames with a detection off are the same detection on (the
+    (measured: 30 of 60 frames, 0.003-0.25 m, with Round 10's cut; 25, within 0.07 m, with the trousers as the feet's
+    identity, the default since Round 11), and the frames with a detection off are the same detection on (the
     other person's frames unchanged)."""
     from fusetrack.vision.shoes import ShoeConfig
 
@@ -231,3 +232,94 @@ def test_bad_input_with_the_leg_columns_on(bgr: tuple[int, int, int]) -> None:
         with pytest.raises(InputError, match=message) as err:
             fe.push(image)
         assert "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------- the feet's identity: the trousers (Round 11)
+def test_trouser_boxes_in_closed_form() -> None:
+    """The stub's rows: h metres 100·h px above the contact, a leg 12 px wide: the band 0.25-0.6 m above contact
+    (100, 300) is rows 240-275, one leg width (12 px, ±6) about u = 100; at the image's top it is cut there; a contact
+    whose band cannot be projected gives no box."""
+    from fusetrack.vision.trousers import trouser_boxes
+
+    def boxes(u: float, v: float, width: float) -> list:
+        stub = StubCamera()
+        rows = (stub.leg_row(u, v, HEIGHTS[0]), stub.leg_row(u, v, HEIGHTS[1]))
+        return trouser_boxes([(u, v)], [rows], width, (480, 640))
+
+    assert boxes(100.0, 300.0, 1.0) == [(94, 240, 13, 36)]
+    assert boxes(100.0, 50.0, 1.0) == [(94, 0, 13, 26)]
+    assert boxes(3.0, 300.0, 0.5) == [(0, 240, 7, 36)]  # cut at u = 0
+    assert trouser_boxes([(100.0, 300.0)], [None], 1.0, (480, 640)) == []
+
+
+def test_the_front_ends_leg_rows_are_its_leg_row_of_each_pixel() -> None:
+    """``VisionFrontEnd.leg_rows`` (one projection for all, the trouser bands') gives ``leg_row`` (tested against
+    OpenCV above) of each pixel and height, and None above the horizon."""
+    from fusetrack.sim.camera import SimCamera
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
+    from fusetrack.vision.frontend import VisionFrontEnd
+
+    cfg = SimConfig()
+    info, mount = SimCamera(cfg.camera).camera_info(0), camera_mount(cfg)
+    fe = VisionFrontEnd(info, mount, laser_mount_pose2d(cfg), np.ones((9, 8)))
+    pixels = [(320.0, 300.0), (100.0, 400.0), (320.0, -400.0), (560.0, 200.0)]  # the third above the horizon
+    got = fe.leg_rows(pixels, HEIGHTS)
+    for (u, v), rows in zip(pixels, got, strict=True):
+        if fe.leg_row(u, v, HEIGHTS[0]) is None:
+            assert rows is None
+            continue
+        for h, (row, width) in zip(HEIGHTS, rows, strict=True):
+            assert (row, width) == pytest.approx(fe.leg_row(u, v, h), abs=1e-9)
+    assert got[2] is None and fe.leg_row(320.0, -400.0, 0.25) is None
+
+
+def test_pooled_trouser_histogram_weights_each_box_by_its_pixels() -> None:
+    from fusetrack.vision.trousers import pooled_histogram
+
+    hists = {(0, 0, 2, 5): np.array([1.0, 0.0]), (10, 0, 6, 5): np.array([0.0, 1.0])}  # 10 and 30 px
+    assert pooled_histogram(hists.__getitem__, list(hists)) == pytest.approx([0.25, 0.75])
+    assert pooled_histogram(hists.__getitem__, []) is None
+
+
+def test_trouser_model_starts_empty_and_votes() -> None:
+    """Nothing before ``min_frames``; then a band matches when within the distance of at least ``share`` of the last
+    ``window`` bands: disjoint histograms are at D_B 1, equal ones at 0, so the closed form is a count."""
+    from fusetrack.vision.trousers import TrouserModel
+
+    x, y = np.array([0.5, 0.5, 0.0, 0.0]), np.array([0.0, 0.0, 0.5, 0.5])
+    model = TrouserModel(min_frames=3, window=4, share=0.5)
+    for _ in range(2):
+        model.add(x)
+    assert model.matches(x, 0.1) is None and not model.learned
+    model.add(x)
+    model.add(y)  # one frame learned from something else: 3 of 4 bands are x
+    assert model.distances(y).tolist() == pytest.approx([1.0, 1.0, 1.0, 0.0])
+    assert model.matches(x, 0.1) is True and model.matches(y, 0.1) is False
+    for _ in range(3):
+        model.add(y)  # the window (4) now holds y only: the old x frames are forgotten
+    assert model.matches(y, 0.1) is True and model.matches(x, 0.1) is False
+    assert model.frames == 7
+
+
+def test_the_trousers_model_runs_only_for_the_leg_columns_on_a_value_bin_reference() -> None:
+    """The plain look's H-S reference never gets one (its detector is the paper's, bit for bit); nor a value-bin one
+    without the leg columns, or without a distance."""
+    from fusetrack.sim.camera import SimCamera
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
+    from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
+    from fusetrack.vision.shoes import ShoeConfig
+
+    cfg = SimConfig()
+    ctor = (SimCamera(cfg.camera).camera_info(0), camera_mount(cfg), laser_mount_pose2d(cfg))
+    hs, value = np.ones((8, 8)), np.ones((9, 8))
+    on = ShoeConfig(leg_column=True, leg_trousers_max_distance=0.3)
+
+    def model(ref: np.ndarray, shoes: ShoeConfig) -> object:
+        return VisionFrontEnd(*ctor, ref, VisionConfig(shoes=shoes)).trousers
+
+    assert model(hs, on) is None
+    assert model(value, ShoeConfig(leg_trousers_max_distance=0.3)) is None
+    assert model(value, ShoeConfig(leg_column=True, leg_trousers_max_distance=None)) is None
+    assert model(value, on) is not None and not model(value, on).learned

@@ -50,6 +50,7 @@ from fusetrack.vision.shoes import (
     light_share,
     likelihood_table,
 )
+from fusetrack.vision.trousers import TrouserModel, pooled_histogram, trouser_boxes
 
 #: §5.1 calibration error (mean 1.17 cm laser-vs-vision distance → Rayleigh σ) [m]; as experiments.noise_model.
 CALIBRATION_STD_M = 0.0117 / math.sqrt(math.pi / 2.0)
@@ -400,6 +401,12 @@ class VisionFrontEnd:
         if (self.config.shoes.negative_model and self.reference.shape[0] == self.reference.shape[1] + 1
                 and light_share(self.reference) < self.config.shoes.negative_max_light_share):
             self.negatives = NegativeMemory(self.reference, self.config.shoes, self._shoe_area)
+        sc = self.config.shoes
+        #: The target's trousers, learned on line (``ShoeConfig.leg_trousers_max_distance``, vision.trousers): only
+        #: with the leg columns and a value-bin reference (the realistic look's); None otherwise.
+        self.trousers: TrouserModel | None = None
+        if sc.leg_column and sc.leg_trousers_max_distance is not None and ref.shape[0] == ref.shape[1] + 1:
+            self.trousers = TrouserModel(sc.leg_trousers_min_frames, sc.leg_trousers_window, sc.leg_trousers_share)
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -712,6 +719,74 @@ class VisionFrontEnd:
         return foot_pieces(region.mask, region.bbox, self, sc.leg_check_heights_m, sc.leg_window, sc.leg_span_min,
                            sc.leg_span_max, sc.leg_max_feet, self.width, sc.leg_min_width)
 
+    def trouser_histogram(self, frame: ColourFrame, regions: tuple[ShoeRegion, ...] | list[ShoeRegion]
+                          ) -> NDArray[np.float64] | None:
+        """The H-S + value histogram (sum 1) of the trousers above shoe ``regions`` in ``frame``: each region's band
+        (:func:`fusetrack.vision.trousers.trouser_boxes`, above its bottom-centre pixel), pooled; None when no band
+        is in the image."""
+        sc = self.config.shoes
+        contacts = [(r.bbox[0] + 0.5 * r.bbox[2], r.bbox[1] + r.bbox[3] - 0.5) for r in regions]
+        rows = self.leg_rows(contacts, sc.leg_trousers_heights_m)
+        boxes = trouser_boxes(contacts, rows, sc.leg_trousers_width, frame.shape)
+        return pooled_histogram(lambda box: frame.histogram(True, None, box), boxes)
+
+    def leg_rows(self, pixels: list[tuple[float, float]], heights_m: tuple[float, ...]
+                 ) -> list[tuple[tuple[float, float], ...] | None]:
+        """:meth:`leg_row` of each pixel (u, v) at each of ``heights_m`` [m], in one back-projection and one
+        projection: per pixel a tuple of (v_row, width) [px], one per height, or None (above the horizon)."""
+        p = self.floor_points_base(np.asarray(pixels, np.float64).reshape(-1, 2))
+        ox, oy = self._camera_origin[0], self._camera_origin[1]
+        r = self.config.shoes.leg_radius_m
+        pts, index = [], []
+        for k, (x, y, _) in enumerate(p.tolist()):
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            dx, dy = x - ox, y - oy
+            d = math.hypot(dx, dy)
+            if d < 1e-6:
+                continue
+            nx, ny = -dy / d * r, dx / d * r  # across the line of sight, the leg's radius
+            for h in heights_m:
+                pts += [[x, y, h], [x + nx, y + ny, h], [x - nx, y - ny, h]]
+            index.append(k)
+        out: list[tuple[tuple[float, float], ...] | None] = [None] * len(p)
+        if not pts:
+            return out
+        uv = project_checked(self._camera_T_base.transform_points(np.array(pts)), self.K, self.D)
+        uv = uv.reshape(len(index), len(heights_m), 3, 2)
+        for i, k in enumerate(index):
+            if np.all(np.isfinite(uv[i])):
+                out[k] = tuple((float(q[0, 1]), float(abs(q[1, 0] - q[2, 0]))) for q in uv[i])
+        return out
+
+    def same_person(self, frame: ColourFrame, regions: list[ShoeRegion]) -> bool:
+        """Whether the cut's feet ``regions`` can be the target's by the trousers above each of them (``ShoeConfig.
+        leg_trousers_max_distance``; :class:`fusetrack.vision.leg_column.FootCutter`): always without the model; before
+        it is learned, as ``leg_trousers_required`` says."""
+        sc = self.config.shoes
+        if self.trousers is None:
+            return True
+        if not self.trousers.learned:
+            return not sc.leg_trousers_required
+        # each foot on its own: a pair of one foot of each person (the two side by side at a crossing) pools to
+        # something between the two people's trousers
+        for region in regions:
+            hist = self.trouser_histogram(frame, [region])
+            if hist is None or not self.trousers.matches(hist, sc.leg_trousers_max_distance):  # type: ignore[arg-type]
+                return False
+        return True
+
+    def _learn_trousers(self, frame: ColourFrame, det: ShoeDetection | None) -> None:
+        """The trousers above the pair of shoes found are the target's: a pair found by its colour in an image whose
+        colours tell the shoes from the floor (``min_confidence``), or the cut's pair (which matched them, or came
+        before they were learned); not a pair of another exposure (``exposure_gains``)."""
+        if (self.trousers is None or det is None or det.exposure_gain != 1.0 or len(det.regions) != 2
+                or (not det.leg_column and det.confidence < self.config.shoes.min_confidence)):
+            return
+        hist = self.trouser_histogram(frame, det.regions)
+        if hist is not None:
+            self.trousers.add(hist)
+
     # ------------------------------------------------------------------ per image
     def frame(self, image: object) -> ColourFrame:
         """The :class:`~fusetrack.vision.colour.ColourFrame` of ``image`` (Image, CompressedImage, (H, W, 3) uint8
@@ -739,21 +814,23 @@ class VisionFrontEnd:
         frame = self.frame(image)
         memory = self.negatives if stamp_ns is not None else None
         if memory is None:
-            return detect_shoes(frame, self.reference, self.config.shoes, self._accept, self._pair,
-                                self._both, self._shoe_box, self._shoe_area, look_place, column)
-        memory.start(frame, stamp_ns)
+            det = detect_shoes(frame, self.reference, self.config.shoes, self._accept, self._pair,
+                               self._both, self._shoe_box, self._shoe_area, look_place, column)
+        else:
+            memory.start(frame, stamp_ns)
 
-        def accept(region: ShoeRegion) -> bool:
-            return self._accept(region) and not memory.refuses(region)
+            def accept(region: ShoeRegion) -> bool:
+                return self._accept(region) and not memory.refuses(region)
 
-        def run() -> ShoeDetection | None:
-            return detect_shoes(frame, self.reference, self.config.shoes, accept, self._pair,
-                                self._both, self._shoe_box, self._shoe_area, look_place, column)
+            def run() -> ShoeDetection | None:
+                return detect_shoes(frame, self.reference, self.config.shoes, accept, self._pair,
+                                    self._both, self._shoe_box, self._shoe_area, look_place, column)
 
-        det = run()
-        added = memory.learn(self._pair if self.config.shoes.negative_pairs else None)
-        if added and det is not None and any(memory.refuses(r) for r in det.regions):
-            det = run()  # a region of the pair taken is one just remembered (read far worse than another): again
+            det = run()
+            added = memory.learn(self._pair if self.config.shoes.negative_pairs else None)
+            if added and det is not None and any(memory.refuses(r) for r in det.regions):
+                det = run()  # a region of the pair taken is one just remembered (read far worse than another): again
+        self._learn_trousers(frame, det)
         return det
 
     def _look_place(self, place: TargetPlace, laser_pose_world: Pose2D, direction: float | None):  # noqa: ANN202
