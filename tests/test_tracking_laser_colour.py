@@ -119,7 +119,7 @@ def test_the_images_confidence_does_not_let_the_phantom_through(confidence: floa
     # The image's own distances: 0.45 at the person's shoes, 0.9 at the phantom, √(0.9² − 0.45²) = 0.78 above the gate
     # (0.5). Weighted by c = 0.25 the filters see 0.86 and 0.975, √(0.975² − 0.8625²) = 0.45: under the gate, so a
     # test on D' took the phantom at c = 0.25 (the realistic crossing's seed 1 at 21.20 s: 0.45 under D', 0.52 under
-    # D; docs/vision.md, § The crossing, session 9). The test reads D, whatever c.
+    # D; docs/vision_rounds.md, § The crossing, session 9). The test reads D, whatever c.
     assert math.sqrt(0.9**2 - 0.45**2) > TrackerConfig().colour_gate > math.sqrt(0.975**2 - 0.8625**2)
     off, used = _after_phantom(0.1, _weighted(0.45, 0.9, confidence))
     assert used == ()

@@ -1,6 +1,6 @@
 """The target re-anchored on a camera detection of its shoes that its kinematic gate refuses (``target_reanchor``).
 
-On the realistic crossing (seed 1, docs/vision.md § The crossing, session 10) leg pairs made of A's leg and B's pull
+On the realistic crossing (seed 1, docs/vision_rounds.md § The crossing, session 10) leg pairs made of A's leg and B's pull
 the target's track 0.2-0.5 m off A; the camera then finds A's shoes in every frame at D_B 0.02-0.04, outside the
 track's 99 % gate, and without them the track walks onto B. While the target's own shoes read as a clear match
 (its running D_B <= target_match), a camera detection that matches the reference at least as well as they do, within
@@ -80,7 +80,7 @@ def test_the_target_takes_a_camera_detection_of_its_shoes_outside_its_gate(
 
 @pytest.mark.slow
 def test_realistic_crossing_seed_1_the_target_re_anchored_on_its_shoes_is_never_on_b() -> None:
-    """Seed 1, the seed the traces of docs/vision.md (§ The crossing, sessions 9 and 10) name: the whole pipeline
+    """Seed 1, the seed the traces of docs/vision_rounds.md (§ The crossing, sessions 9 and 10) name: the whole pipeline
     (paper's leg detector, vision front end, realistic look) of the 60 s run, consumed up to 26 s (the simulated
     odometry's noise depends on the run's length, so a shorter run is another run), two trackers fed by one pass of
     the front ends, scored against the simulator's truth. Without the rule the target's track, pulled towards B by

@@ -1,4 +1,4 @@
-"""The exposure looks' place cue (docs/vision.md § Round 9): a look's pair is taken only inside the kinematic gate of
+"""The exposure looks' place cue (docs/vision_rounds.md § Round 9): a look's pair is taken only inside the kinematic gate of
 the tracker's target predicted to the image's stamp (``ShoeConfig.exposure_place``, ``TargetPlace``,
 ``pipeline.target_place``)."""
 
@@ -103,7 +103,7 @@ def test_the_gate_statistic_in_closed_form() -> None:
 
 @pytest.mark.slow
 def test_a_looks_pair_on_the_target_is_kept_and_one_on_the_other_person_refused(realistic_camera_run) -> None:
-    """Round 8's named case (docs/vision.md § Round 8): ``two-rooms-crossing`` seed 5, light class, A in grey
+    """Round 8's named case (docs/vision_rounds.md § Round 8): ``two-rooms-crossing`` seed 5, light class, A in grey
     trainers on light tiles, found only by the exposure looks; B wears the same trainers (D_B ≈ 0: no colour can
     refuse his), and from t ≈ 18 s the looks find B's pair beside A. One frame a second of the first 30 s, rendered
     once and pushed through two front ends with Round 8's looks: anywhere (``exposure_place`` False) and with the

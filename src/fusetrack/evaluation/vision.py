@@ -29,7 +29,7 @@ A frame is *positive* for a person when both his shoes are in view and unocclude
 
 The top-level ``recall``, ``precision`` and ``median_error_m`` pool the frames of every class.
 
-**The front end as the pipeline runs it** (``front_end="pipeline"``, the default; docs/vision.md § Round 9).
+**The front end as the pipeline runs it** (``front_end="pipeline"``, the default; docs/vision_rounds.md § Round 9).
 The evaluated frames go through the product's pipeline (:func:`fusetrack.pipeline.run_pipeline`) with the
 simulated run's laser scans and odometry: the laser front end (the paper's leg detector, as the simulated
 experiments run it) and the tracker (FPF, N = 100, with colour and the given reference, ``TrackerConfig``'s

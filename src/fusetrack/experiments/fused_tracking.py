@@ -184,7 +184,7 @@ def track_from_raw_sensors(
 
 
 #: ``--exposure-looks``: the vision front end's exposure looks (``ShoeConfig.exposure_gains``,
-#: ``exposure_place``; docs/vision.md § Round 8, Round 9). "default": the front end's defaults; "off": none;
+#: ``exposure_place``; docs/vision_rounds.md § Round 8, Round 9). "default": the front end's defaults; "off": none;
 #: "gated": Round 8's gains, a look's pair only inside the gate of the tracker's target prediction; "anywhere":
 #: Round 8's gains, a look's pair anywhere (Round 8 as it was).
 EXPOSURE_LOOK_MODES = ("default", "off", "gated", "anywhere")
@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--look", choices=("realistic", "plain"), default=None,
                    help="the simulated camera's look (default: the simulator's, SimConfig().camera.look)")
     p.add_argument("--exposure-looks", choices=EXPOSURE_LOOK_MODES, default="default",
-                   help="the vision front end's exposure looks (docs/vision.md § Round 9); default: its defaults")
+                   help="the vision front end's exposure looks (docs/vision_rounds.md § Round 9); default: its defaults")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     vision = exposure_looks_config(a.exposure_looks)

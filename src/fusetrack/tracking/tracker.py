@@ -230,7 +230,7 @@ class TrackerConfig(BaseModel):
     # (colour confidence 0: D = 1 everywhere) or a prediction out of the image (D_t = 1) costs nothing; a
     # detection out of the image (D_j = 1) while the prediction is in it is refused when D_t² < 1 − colour_gate².
     # Why: on the realistic crossing (seed 1) the leg detector paired A's leg with B's, 0.15-0.36 m towards B, in
-    # a camera gap; the target took that detection and walked onto B (docs/vision.md, § The crossing, session 8).
+    # a camera gap; the target took that detection and walked onto B (docs/vision_rounds.md, § The crossing, session 8).
     laser_colour_age_s: float | None = Field(0.1, gt=0)
     # The target's track, when its own shoes read as a clear match (its running D_B <= target_match), takes a camera
     # detection that matches the reference at least as well as its own shoes do (D_B <= its running D_B) within
@@ -238,17 +238,17 @@ class TrackerConfig(BaseModel):
     # applies): the target seen where the track did not expect him re-anchors it (Tracker._reanchor_pairs says why).
     # Off by default: on the realistic crossing it took the target off B on dev seed 1 (11 -> 0 steps) but onto
     # false camera detections that read as well as the target's own shoes on held-out seeds 20 and 24 (0 -> 2, 0 -> 1
-    # steps; docs/vision.md, § The crossing, session 10). With the persistence test below (session 11) it still
+    # steps; docs/vision_rounds.md, § The crossing, session 10). With the persistence test below (session 11) it still
     # fires on the plain look (the paper's conditions: A's own detections just outside the gate), which moves the
     # paper experiment's figures (plain seed 0: largest error 0.134 -> 0.152 m), so it stays off (the decision rule
-    # of docs/vision.md, § The crossing, session 11). False: the kinematic gate alone.
+    # of docs/vision_rounds.md, § The crossing, session 11). False: the kinematic gate alone.
     target_reanchor: bool = False
     # ... and only on a detection that persists: it and a camera detection of the reference's colour (D_B <=
     # target_match) in each of the reanchor_frames - 1 camera frames before it, each within reanchor_link_m +
     # reanchor_speed_mps x (the frames' interval) of the next, chained back from it (Tracker._persistent says why).
     # The target's own shoes are seen frame after frame where a person walks; a false detection of their colour (a
     # floor patch, a pair of one shoe of each person) flickers. 1: no persistence (session 10's rule). Measured on
-    # the realistic crossing's dev seeds 0-7 and 27-29 (docs/vision.md, § The crossing, session 11): of the camera
+    # the realistic crossing's dev seeds 0-7 and 27-29 (docs/vision_rounds.md, § The crossing, session 11): of the camera
     # detections at D_B <= target_match more than 0.3 m from both people, 108 of 131 have no such detection in the
     # frame before and 2 of 131 a chain of 3 frames or more; of A's own, 3586 of 4662 a chain of 8 or more.
     reanchor_frames: int = Field(3, ge=1)  # [camera frames]: confirm_hits' count, a new person believed after 3
@@ -563,10 +563,10 @@ class Tracker:
         shoes' colour: absolute levels) but counts the background twice in a test between two places of one
         image. The test only refuses: a right detection refused costs the track one step without the laser, a
         wrong one taken moves the cloud onto the neighbour for good (the colour weight cannot pull a cloud back
-        across more than its spread; docs/vision.md, § The crossing, session 8). At c = 0 the image tells nothing
+        across more than its spread; docs/vision_rounds.md, § The crossing, session 8). At c = 0 the image tells nothing
         and D' = 1 everywhere: nothing is refused. On the realistic crossing's seed 1 at 21.20 s the leg pair of A's
         and B's legs read D' 0.90 against 0.78 at the prediction, c 0.67: √(D'_j² − D'_t²) 0.45, under the gate
-        0.5; its own distances 0.85 and 0.67, 0.52: refused (docs/vision.md, § The crossing, session 9)."""
+        0.5; its own distances 0.85 and 0.67, 0.52: refused (docs/vision_rounds.md, § The crossing, session 9)."""
         target = next((t for t in active if t.id == self.target_id), None)
         if target is None:
             return {}
@@ -702,7 +702,7 @@ class Tracker:
         detections match the reference that closely is the target (it is chosen whatever the others). Together: a
         detection of the target's shoes, read as the target's own read, near the target's track, is the target
         seen where his track did not expect him. Dropping it leaves the track to whatever moved it there. On the
-        realistic crossing (seed 1, docs/vision.md § The crossing, session 10) leg pairs of A's leg and B's, 0.15-0.26
+        realistic crossing (seed 1, docs/vision_rounds.md § The crossing, session 10) leg pairs of A's leg and B's, 0.15-0.26
         m from A towards B, pulled the track off A; the camera then found A's shoes in every frame, 0.01-0.04 m from
         A at D_B 0.02-0.04 (the track's own 0.05), but 0.2-0.5 m from the track (d² 11.4-33.2 against the 99 % gate
         9.21), and the track, given no measurement but those pairs, walked onto B. A camera detection is a
@@ -955,7 +955,7 @@ class Tracker:
             # the first plausible person, alone, is the target, and a look-alike who comes later does not take the
             # id unless it matches clearly better. On the realistic crossing's seed 3 A's white trainers read 0.39 to
             # the shown reference, B's charcoal ones with a white sole 0.26-0.36: with target_match alone A was
-            # never the target and B was chosen when he came (docs/vision.md, § The crossing, session 9).
+            # never the target and B was chosen when he came (docs/vision_rounds.md, § The crossing, session 9).
             cands = sorted((t for t in confirmed if not math.isnan(t.target_d) and t.target_d <= cfg.colour_gate),
                            key=lambda t: t.target_d)
             if not cands:

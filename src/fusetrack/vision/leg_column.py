@@ -1,4 +1,4 @@
-"""The feet at the bottom of a leg column: shoes the trousers' colour (issue 10, Round 10, docs/vision.md).
+"""The feet at the bottom of a leg column: shoes the trousers' colour (issue 10, Round 10, docs/vision_rounds.md).
 
 A dark shoe under dark trousers (or a grey one under grey trousers in front of a grey wall) is not a region of its
 own in the shoe-colour map: the shoe, the trouser leg above it and often the wall behind make one tall region,

@@ -2,7 +2,7 @@
 
 A region's pixels are the reference's colours this image shows as shoe, so for a dark reference whose other colours
 the floor also has, "dark" is all that is compared and another person's dark shoes match it as well as the
-target's own (docs/vision.md, Round 4). Their boxes' whole colour (:func:`fusetrack.vision.shoes.box_histogram`:
+target's own (docs/vision_rounds.md, Round 4). Their boxes' whole colour (:func:`fusetrack.vision.shoes.box_histogram`:
 the region and the pixels of its box the floor around it does not explain, a white sole, a logo) tells them apart
 better, but not as a gate: the target's own boxes read from 0.2 to 0.6 against the whole reference. Within one
 frame it does: when a kept region reads ``ShoeConfig.negative_gap`` worse than the frame's best-reading region, it

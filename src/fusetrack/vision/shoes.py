@@ -51,7 +51,7 @@ from fusetrack.vision.colour import (
 from fusetrack.vision.leg_column import FootCutter, floor_below_share
 
 # ShoeConfig.confidence_margin's default: the camera's noise in a bin's log-odds, q-weighted 95th percentile over
-# frame pairs differing only by noise (dev set, Round 7, docs/vision.md: 0.054), over 2 × 0.1 (c moves at most
+# frame pairs differing only by noise (dev set, Round 7, docs/vision_rounds.md: 0.054), over 2 × 0.1 (c moves at most
 # 0.1) [-, log-odds].
 CONFIDENCE_MARGIN = 0.27
 
@@ -80,7 +80,7 @@ class ShoeConfig(BaseModel):
     # The confidence is graded (vision.colour.colour_confidence): each reference bin counts from 0 to 1 along a ramp
     # of this half-width in the posterior's log-odds around posterior_threshold, not as a step at it; 0: the step
     # (the threshold count before Round 7). A bin's log-odds moves with ln I, the image histogram's log, alone;
-    # Round 7 (docs/vision.md) measured its change between two renderings of one frame differing only by camera
+    # Round 7 (docs/vision_rounds.md) measured its change between two renderings of one frame differing only by camera
     # noise and JPEG (dev set, the reference's bins near the threshold, q-weighted 95th percentile) and set the
     # half-width so that this change moves c by at most 0.1 [-, log-odds].
     confidence_margin: float = Field(CONFIDENCE_MARGIN, ge=0)
@@ -132,7 +132,7 @@ class ShoeConfig(BaseModel):
     # that the floor around it (the band of _local_share) does not explain are added back (a sole, a logo, the
     # shoe's floor-coloured part) and the whole compared with the whole reference (ShoeRegion.box_distance). Of the
     # accepted pairs, the one with the most pixels among those within pair_colour_margin of the lowest pooled box
-    # distance is taken; None: off, the most pixels alone. Round 4 (docs/vision.md), alone: second person at
+    # distance is taken; None: off, the most pixels alone. Round 4 (docs/vision_rounds.md), alone: second person at
     # D_B >= 0.3 rejected 0.899 -> 0.948 (crossing 0-7), held out 0.922 -> 0.933, light recall down 2 points (pairs
     # of one shoe's fragments win on their low, noisy box distances), so off then. Round 6, with min_solidity and
     # local_fallback, on the dev set (two-rooms 0-3, crossing 0-7, every class), off -> 0.1 (with
@@ -152,7 +152,7 @@ class ShoeConfig(BaseModel):
     # best-reading region (the other person's shoes beside the target's), and refuses a region whose box is nearer
     # one of them than the whole reference. Value-bin references only (the plain look's H-S never sees it). False: off,
     # the default (dev: the second person at D_B >= 0.3 rejected 0.944 -> 0.954; the fresh held-out set: no gain, dark
-    # recall -0.008, a fragmented shoe of the target's remembered as a pair; docs/vision.md, Round 11).
+    # recall -0.008, a fragmented shoe of the target's remembered as a pair; docs/vision_rounds.md, Round 11).
     negative_model: bool = False
     # ... a region is remembered when its box distance is at least this above the frame's lowest (of regions
     # filling pair_colour_min_fill of their envelope): dev, kept regions of the target / the other person / clutter
@@ -185,17 +185,17 @@ class ShoeConfig(BaseModel):
     # these gains (ColourFrame.with_exposure: H and S kept), with the image's own colour model (no local background),
     # and takes the pair of two regions each filling pair_colour_min_fill of its envelope (no speck) of the look
     # with the highest colour confidence (ShoeDetection.exposure_gain says which). 1/0.6 and 1/1.4: the simulator's
-    # auto-exposure gain range 0.6-1.8 from either end. Dev set (Round 8, docs/vision.md), off -> on: recall /
+    # auto-exposure gain range 0.6-1.8 from either end. Dev set (Round 8, docs/vision_rounds.md), off -> on: recall /
     # precision dark 0.775 / 0.921 -> 0.855 / 0.919, light 0.742 / 0.953 -> 0.797 / 0.933 (with the local
     # background in the looks and no fill rule 0.898 / 0.912, 0.834 / 0.921); held out dark 0.711 -> 0.914,
     # light 0.415 -> 0.554. Only for references with value bins (H-S does not move with a gain). Empty: off [-].
-    # Off by default since the fused crossing on the merged main (docs/vision.md § Round 8, "Off by default"): on the
+    # Off by default since the fused crossing on the merged main (docs/vision_rounds.md § Round 8, "Off by default"): on the
     # fresh crossing seeds 26-31, fixed beforehand, the looks' pairs on the other person took the target onto him
     # (seed 27 29 -> 137 scans on B, seed 26 no target -> 65 on B) for one dev seed won (seed 1 11 -> 0). Turn them on
     # with EXPOSURE_LOOKS (config: shoes.exposure_gains: [1.6, 0.7]) where recall matters more than who is followed.
     # Still off with the place cue (exposure_place, Round 9): the cue is the tracker's own target, so once the
     # track has slid onto the other person the looks find his shoes inside its gate and hold it there (dev seed
-    # 27: 29 -> 114 scans on B, fresh seed 32: 8 -> 41; docs/vision.md § Round 9).
+    # 27: 29 -> 114 scans on B, fresh seed 32: 8 -> 41; docs/vision_rounds.md § Round 9).
     exposure_gains: tuple[Annotated[float, Field(gt=0, allow_inf_nan=False)], ...] = ()
     # ... and a look's pair must match the whole reference as well as the target's own pairs found without a look
     # mostly do: its two regions' box distances (ShoeRegion.box_distance, in the look's image), area-weighted, at
@@ -213,7 +213,7 @@ class ShoeConfig(BaseModel):
     # Local contrast (Round 10, light shoes; vision.shoe_edges): when neither the image's colour model nor the local
     # background gives a pair, look again at the pixels of the reference's own colours that stand out from the floor
     # around them, through the local background's tests and the pair choice. A grey or white shoe against grey
-    # tiles, a light floor and white walls: the image's histogram has its colours. Dev set (docs/vision.md § Round
+    # tiles, a light floor and white walls: the image's histogram has its colours. Dev set (docs/vision_rounds.md § Round
     # 10, front end alone), off -> on: light recall / precision 0.742 / 0.953 -> 0.879 / 0.959; new held out
     # 0.741 / 0.970 -> 0.846 / 0.970; old held out 0.415 / 0.939 -> 0.684 / 0.935; the second person at
     # D_B >= 0.3 rejected as often on dev and the new held-out set, one frame less of 357 on the old; dark and
