@@ -137,7 +137,7 @@ def test_realistic_crossing_target_is_chosen_by_its_shoes_and_never_taken_for_b(
 
 @pytest.mark.slow
 def test_a_weaker_match_alone_is_the_target_from_the_start_and_kept_when_a_look_alike_comes() -> None:
-    """Seed 3, the seed the traces of docs/vision_rounds.md (§ The crossing, session 8) name for the target choice: A's white
+    """Seed 3, the seed the traces of vision_rounds.md (§ The crossing, session 8) name for the target choice: A's white
     trainers on carpet read D_B 0.39 to the shown part of the given reference, above target_match (0.35); B's
     charcoal trainers with a white sole 0.26-0.36. With target_match alone A's track was not the target until
     16.4 s (here, 34 of 75 frames on A; in the full pipeline B's track was chosen at 21.9 s). A weaker match (up to

@@ -2,7 +2,7 @@
 
 Session 10's re-anchor (``target_reanchor``) lets the target's track take a camera detection of its shoes past its
 kinematic gate. On the realistic crossing it took the target off B on dev seed 1 but onto false camera detections
-that read as well as the target's own shoes on held-out seeds 20 and 24 (docs/vision_rounds.md, § The crossing, session 10).
+that read as well as the target's own shoes on held-out seeds 20 and 24 (vision_rounds.md § The crossing, session 10).
 A person's shoes are found frame after frame where a walk can have taken them; a false detection of their colour
 comes and goes (§ The crossing, session 11). So a detection past the gate is taken only when each of the
 ``reanchor_frames - 1`` frames before it had a detection of the reference's colour within reach of it, chained back.

@@ -1,6 +1,6 @@
 """The target re-anchored on a camera detection of its shoes that its kinematic gate refuses (``target_reanchor``).
 
-On the realistic crossing (seed 1, docs/vision_rounds.md § The crossing, session 10) leg pairs made of A's leg and B's pull
+On the realistic crossing (seed 1, vision_rounds.md § The crossing, session 10) leg pairs made of A's leg and B's pull
 the target's track 0.2-0.5 m off A; the camera then finds A's shoes in every frame at D_B 0.02-0.04, outside the
 track's 99 % gate, and without them the track walks onto B. While the target's own shoes read as a clear match
 (its running D_B <= target_match), a camera detection that matches the reference at least as well as they do, within

@@ -1,4 +1,4 @@
-"""The exposure looks' place cue (docs/vision_rounds.md § Round 9): a look's pair is taken only inside the kinematic gate of
+"""The exposure looks' place cue (vision_rounds.md § Round 9): a look's pair is taken only inside the kinematic gate of
 the tracker's target predicted to the image's stamp (``ShoeConfig.exposure_place``, ``TargetPlace``,
 ``pipeline.target_place``)."""
 

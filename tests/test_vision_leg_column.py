@@ -1,4 +1,5 @@
-"""The feet at the bottom of a leg column (``vision.leg_column``, ``ShoeConfig.leg_column``; docs/vision_rounds.md § Round 10).
+"""The feet at the bottom of a leg column (``vision.leg_column``, ``ShoeConfig.leg_column``; docs/vision_rounds.md
+§ Round 10).
 
 Synthetic masks with a stub camera whose sizes are constants (the answers in closed form), the front end's leg
 geometry against an independent projection (OpenCV's), and the simulator's named case: black-on-black shoes that the
@@ -184,7 +185,7 @@ def test_the_plain_looks_reference_never_sees_it() -> None:
 
 @pytest.mark.slow
 def test_black_on_black_shoes_are_found_at_the_bottom_of_the_legs(realistic_camera_run) -> None:
-    """The named case (docs/vision_rounds.md § The crossing, session 8; issue 10's brief): ``two-rooms-crossing`` seed 6,
+    """The named case (vision_rounds.md § The crossing, session 8; issue 10's brief): ``two-rooms-crossing`` seed 6,
     the target's black leather shoes under black trousers, "close to the trousers": the colour never finds them
     (their region is the trousers'). One frame a second of 60 s through two front ends, the leg columns off and on.
     Truth: the walkers' positions, Z_C put into the world with the true laser pose. Off: no detection within 0.3 m

@@ -143,7 +143,7 @@ def test_a_strip_lower_than_a_shoe_is_not_a_shoe(grey_ref: np.ndarray) -> None:
 
 @pytest.mark.slow
 def test_the_light_grey_runner_under_white_walls_is_found_on_the_simulator(realistic_camera_run) -> None:
-    """Round 10's named case (docs/vision_rounds.md § Round 10, the misses counted): ``two-rooms-crossing`` seed 7 (dev),
+    """Round 10's named case (vision_rounds.md § Round 10, the misses counted): ``two-rooms-crossing`` seed 7 (dev),
     light class, a light grey runner on a green carpet under white walls: the image's colour model has the walls'
     greys, the reference alone joins the shoe to the trousers' shading. One frame a second of the first 30 s,
     rendered once, through a front end alone with the cue off and on; truth: Z_C put into the world with the true

@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--look", choices=("realistic", "plain"), default=None,
                    help="the simulated camera's look (default: the simulator's, SimConfig().camera.look)")
     p.add_argument("--exposure-looks", choices=EXPOSURE_LOOK_MODES, default="default",
-                   help="the vision front end's exposure looks (docs/vision_rounds.md § Round 9); default: its defaults")
+                   help="the vision front end's exposure looks (vision_rounds.md § Round 9); default: its defaults")
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     vision = exposure_looks_config(a.exposure_looks)

@@ -248,7 +248,7 @@ class TrackerConfig(BaseModel):
     # reanchor_speed_mps x (the frames' interval) of the next, chained back from it (Tracker._persistent says why).
     # The target's own shoes are seen frame after frame where a person walks; a false detection of their colour (a
     # floor patch, a pair of one shoe of each person) flickers. 1: no persistence (session 10's rule). Measured on
-    # the realistic crossing's dev seeds 0-7 and 27-29 (docs/vision_rounds.md, § The crossing, session 11): of the camera
+    # the realistic crossing's dev seeds 0-7 and 27-29 (vision_rounds.md § The crossing, session 11): of the camera
     # detections at D_B <= target_match more than 0.3 m from both people, 108 of 131 have no such detection in the
     # frame before and 2 of 131 a chain of 3 frames or more; of A's own, 3586 of 4662 a chain of 8 or more.
     reanchor_frames: int = Field(3, ge=1)  # [camera frames]: confirm_hits' count, a new person believed after 3
@@ -702,7 +702,7 @@ class Tracker:
         detections match the reference that closely is the target (it is chosen whatever the others). Together: a
         detection of the target's shoes, read as the target's own read, near the target's track, is the target
         seen where his track did not expect him. Dropping it leaves the track to whatever moved it there. On the
-        realistic crossing (seed 1, docs/vision_rounds.md § The crossing, session 10) leg pairs of A's leg and B's, 0.15-0.26
+        realistic crossing (seed 1, vision_rounds.md § The crossing, session 10) leg pairs of A's leg and B's, 0.15-0.26
         m from A towards B, pulled the track off A; the camera then found A's shoes in every frame, 0.01-0.04 m from
         A at D_B 0.02-0.04 (the track's own 0.05), but 0.2-0.5 m from the track (d² 11.4-33.2 against the 99 % gate
         9.21), and the track, given no measurement but those pairs, walked onto B. A camera detection is a

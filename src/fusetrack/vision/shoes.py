@@ -189,7 +189,7 @@ class ShoeConfig(BaseModel):
     # precision dark 0.775 / 0.921 -> 0.855 / 0.919, light 0.742 / 0.953 -> 0.797 / 0.933 (with the local
     # background in the looks and no fill rule 0.898 / 0.912, 0.834 / 0.921); held out dark 0.711 -> 0.914,
     # light 0.415 -> 0.554. Only for references with value bins (H-S does not move with a gain). Empty: off [-].
-    # Off by default since the fused crossing on the merged main (docs/vision_rounds.md § Round 8, "Off by default"): on the
+    # Off by default since the fused crossing on the merged main (vision_rounds.md § Round 8, "Off by default"): on the
     # fresh crossing seeds 26-31, fixed beforehand, the looks' pairs on the other person took the target onto him
     # (seed 27 29 -> 137 scans on B, seed 26 no target -> 65 on B) for one dev seed won (seed 1 11 -> 0). Turn them on
     # with EXPOSURE_LOOKS (config: shoes.exposure_gains: [1.6, 0.7]) where recall matters more than who is followed.
@@ -213,7 +213,7 @@ class ShoeConfig(BaseModel):
     # Local contrast (Round 10, light shoes; vision.shoe_edges): when neither the image's colour model nor the local
     # background gives a pair, look again at the pixels of the reference's own colours that stand out from the floor
     # around them, through the local background's tests and the pair choice. A grey or white shoe against grey
-    # tiles, a light floor and white walls: the image's histogram has its colours. Dev set (docs/vision_rounds.md § Round
+    # tiles, a light floor and white walls: the image's histogram has its colours. Dev set (vision_rounds.md § Round
     # 10, front end alone), off -> on: light recall / precision 0.742 / 0.953 -> 0.879 / 0.959; new held out
     # 0.741 / 0.970 -> 0.846 / 0.970; old held out 0.415 / 0.939 -> 0.684 / 0.935; the second person at
     # D_B >= 0.3 rejected as often on dev and the new held-out set, one frame less of 357 on the old; dark and
