@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -31,6 +31,7 @@ from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import ConfidenceWeightedEvidence, Detection
 from fusetrack.vision.colour import ColourFrame, check_image, check_reference, remember
+from fusetrack.vision.contact import contact_edges
 from fusetrack.vision.leg_column import foot_pieces
 from fusetrack.vision.projection import (
     box_silhouette_areas,
@@ -148,6 +149,18 @@ class VisionConfig(BaseModel):
     tracker_heading_spread: bool = False
     # The farthest a tracker's track may be from Z_C for its heading to be used (tracker_heading above) [m]
     walking_track_gate_m: float = Field(0.4, gt=0)
+    # The sole the colour region leaves out (vision.contact; docs/vision.md § Round 11): with a value-bin reference
+    # (the realistic look's; an H-S reference, the plain look's, is never touched) each contact point T is moved
+    # down to the lowest grey-level step in a one-cell-wide strip below it, within the image height of a sole of
+    # contact_edge_height_m standing there plus half a cell (its reach), and its row's variance gains offset² / 12
+    # (the contact anywhere between the region's bottom and that step); with no step within the reach T stays
+    # and gains reach² / 3 (anywhere on the reach). Measured on dev (two-rooms 0-3, crossing 0-7, the true walking
+    # direction): T 7.1 px (median) above the true shoe's lowest ground corner, 0.1 px below it after the move;
+    # range error mean +0.029 → 0.000 m, NEES mean / median 10.6 / 4.0 → 3.1 / 0.70 (docs/vision.md § Round 11).
+    contact_edge: bool = False
+    contact_edge_height_m: float = Field(0.035, gt=0)  # the highest sole looked for below T [m]
+    contact_edge_min_step: float = Field(8.0, ge=0)  # a step: more than this grey-level difference between rows ...
+    contact_edge_rel_step: float = Field(0.25, ge=0, le=1)  # ... and than this share of the strip's grey range [-]
 
 
 #: Z_C's Jacobian by central differences (VisionFrontEnd._z_covariance_axes): ± this on u1, v1, u2, v2 [px]
@@ -392,6 +405,8 @@ class VisionFrontEnd:
         self.last_direction_source: str | None = None
         self._prior: ShoePrior | None = None  # the shape prior's tables (vision.shoe_prior), made on first use
         self._envelopes: dict[tuple[int, int, int, int], Envelope] = {}  # this image's, by bbox (_envelope)
+        #: The last detection's contact offsets (2,) [px] down to the sole's edge (contact_edge; None: not looked).
+        self.last_contact_offsets: NDArray[np.float64] | None = None
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -472,9 +487,11 @@ class VisionFrontEnd:
         return self._z_covariance_axes(t1, t2, direction)[:2]
 
     def _z_covariance_axes(
-        self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None
+        self, t1: NDArray[np.float64], t2: NDArray[np.float64], direction: float | None = None,
+        row_variance: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """:meth:`_z_and_covariance`, and the leg axes (2, 2) [m] in base_link of T¹ and T² (rows) of its Z_C."""
+        """:meth:`_z_and_covariance`, and the leg axes (2, 2) [m] in base_link of T¹ and T² (rows) of its Z_C.
+        ``row_variance`` (2,) [px²]: more variance of v¹, v² than the cell's (``VisionConfig.contact_edge``)."""
         cfg = self.config
         h = _JACOBIAN_STEP_PX
         # the unperturbed pair first, then ± h on u1, v1, u2, v2 (one projection)
@@ -485,6 +502,8 @@ class VisionFrontEnd:
         jac = (dz / (2 * h)).T
         q2 = (cfg.shoes.cell_px / math.sqrt(12.0)) ** 2
         cov = q2 * jac @ jac.T
+        if row_variance is not None:  # only then: the plain look's covariance stays bit for bit
+            cov = cov + (jac[:, [1, 3]] * np.asarray(row_variance, dtype=np.float64)) @ jac[:, [1, 3]].T
         cov[0, 0] += cfg.calibration_std_m**2
         cov[1, 1] += (cfg.calibration_std_m / max(r, 1e-6)) ** 2 + cfg.shape_bearing_std_rad**2
         return z_all[0], cov, np.vstack([a1[0], a2[0]])
@@ -592,6 +611,47 @@ class VisionFrontEnd:
             return z, cov
         jac = np.array([[math.cos(phi2), math.sin(phi2)], [-math.sin(phi2) / r2, math.cos(phi2) / r2]])
         return np.array([r2, phi2]), cov + jac @ rot @ extra @ rot.T @ jac.T
+
+    def contact_reach(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """How far [px] below each contact point (k, 2) [px] its sole may reach (``VisionConfig.contact_edge``):
+        half a cell (T is its lowest cell's middle) plus the image height of a sole ``contact_edge_height_m`` high
+        at T's floor point: a point H above the floor at horizontal distance d from the camera (height h) is seen
+        where the floor is d·h/(h − H), d·H/(h − H) farther; over the floor's metres per row there. NaN above the
+        horizon."""
+        cfg = self.config
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        floor = self.floor_points_base(np.vstack([pts, pts + np.array([0.0, 1.0])]))[:, :2]
+        cam = np.asarray(self._camera_origin[:2])
+        d = np.hypot(*(floor - cam).T)
+        d0, d1 = d[: len(pts)], d[len(pts) :]
+        h, sole = self._camera_origin[2], cfg.contact_edge_height_m
+        per_row = np.abs(d0 - d1)  # [m / px]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return 0.5 * cfg.shoes.cell_px + d0 * sole / max(h - sole, 1e-6) / per_row
+
+    def _contact_edges(self, frame: ColourFrame, det: ShoeDetection) -> tuple[ShoeDetection, NDArray[np.float64]]:
+        """``det`` with T¹, T² (and its regions' own points) moved down to the sole's lowest grey step
+        (:func:`fusetrack.vision.contact.contact_edges`), and the rows' added variance (2,) [px²]."""
+        cfg = self.config
+        t = np.vstack([det.t1, det.t2])
+        reach = self.contact_reach(t)
+        offsets = contact_edges(frame.hsv, t, reach, cfg.shoes.cell_px, cfg.contact_edge_min_step,
+                                cfg.contact_edge_rel_step)
+        reach = np.where(np.isfinite(reach), reach, 0.0)
+        self.last_contact_offsets = offsets
+        moved = t + np.column_stack([np.zeros(2), offsets])
+        points = det.region_points
+        if points is not None:
+            points = points.copy()
+            for k in range(len(points)):
+                for j in range(2):
+                    if np.array_equal(points[k], t[j]):
+                        points[k] = moved[j]
+        det = replace(det, t1=moved[0], t2=moved[1], region_points=points)
+        # a step found: the contact between the region's bottom and it (uniform, offset² / 12); none within the
+        # reach (the sole, or the shoe, as grey as the floor): anywhere on the reach below T, its second moment
+        # about T (reach² / 3), T not moved (the region may end at the sole's bottom, or above it)
+        return det, np.where(offsets > 0, offsets**2 / 12.0, reach**2 / 3.0)
 
     def object_height(self, region: ShoeRegion) -> float:
         """Height [m] above the floor of ``region`` 's top, at the floor distance of its bottom (its contact).
@@ -790,11 +850,18 @@ class VisionFrontEnd:
         look_place = None
         if target_place_world is not None and laser_pose_world is not None and cfg.shoes.exposure_gains:
             look_place = self._look_place(target_place_world, laser_pose_world, direction)
+        edges = cfg.contact_edge and self.reference.shape[0] == self.reference.shape[1] + 1  # value bins only
+        if edges:
+            image = self.frame(image)  # its HSV, for the contact strips (detect takes the frame as it is)
         det = self.detect(image, look_place)
         self.last = det
+        self.last_contact_offsets = None
         if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):
             return []
-        z, cov, axes = self._z_covariance_axes(det.t1, det.t2, direction)
+        row_var = None
+        if edges:
+            det, row_var = self._contact_edges(image, det)
+        z, cov, axes = self._z_covariance_axes(det.t1, det.t2, direction, row_var)
         if (walking_tracks_world is not None and walking_direction_world is None and laser_pose_world is not None
                 and cfg.shoe_yaw_from == "walking_direction" and np.all(np.isfinite(z))
                 and (cfg.tracker_heading == "prefer" or (cfg.tracker_heading == "gaps" and direction is None))):
@@ -807,7 +874,7 @@ class VisionFrontEnd:
                 k = int(np.argmin(gap))
                 if gap[k] <= cfg.walking_track_gate_m:
                     direction, source = float(wrap_angle(tracks[k, 2] - base_yaw)), "track"
-                    z, cov, axes = self._z_covariance_axes(det.t1, det.t2, direction)
+                    z, cov, axes = self._z_covariance_axes(det.t1, det.t2, direction, row_var)
                     if cfg.tracker_heading_spread and tracks.shape[1] == 4 and np.isfinite(tracks[k, 3]):
                         z, cov = self._heading_spread(det, z, cov, direction, float(tracks[k, 3]))
         if not np.all(np.isfinite(z)) or not (cfg.min_range_m <= z[0] <= cfg.max_range_m):
