@@ -159,3 +159,18 @@ def test_realistic_z_c_error_and_its_covariance_against_truth() -> None:
     assert abs(on[:, 0].mean()) < 0.01
     assert np.mean(on[:, 1] <= CHI2_2_95) >= 0.84
     assert np.median(on[:, 1]) <= 2.0 * math.log(2.0)
+
+
+def test_bad_frames_with_the_cue_on() -> None:
+    """With contact_edge on and a value-bin reference: an all-black and a saturated frame give no detection, an
+    empty or a wrong-size frame a one-line InputError (the frame is checked before the contact strips)."""
+    from fusetrack.errors import InputError
+
+    ref = np.zeros((9, 8))
+    ref[8, 0] = 1.0  # a value-bin reference: dark shoes
+    fe, _ = _front_end("realistic", ref, True)
+    assert fe.push(np.zeros((fe.height, fe.width, 3), np.uint8)) == []
+    assert fe.push(np.full((fe.height, fe.width, 3), 255, np.uint8)) == []
+    for bad in (np.zeros((0, 0, 3), np.uint8), np.zeros((fe.height // 2, fe.width, 3), np.uint8)):
+        with pytest.raises(InputError):
+            fe.push(bad)
