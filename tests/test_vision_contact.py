@@ -113,10 +113,10 @@ def test_realistic_z_c_error_and_its_covariance_against_truth() -> None:
     detection's Z_C (within 0.3 m of the truth, the point between the feet; the true walking direction given, as a
     tracker's heading) against the truth, with its covariance. Measured on the dev set (two-rooms 0-3 + crossing
     0-7, 2926 detections, docs/vision.md § Round 11): off, range error mean +0.029 m, NEES median 4.0, 60 % inside
-    the 95 % ellipse; on, mean 0.000 m, NEES median 0.70, 88 %. Here (~590 detections) the binomial σ of a share
-    near 0.88 is 0.013 and of the mean range error (std 0.05 m) 0.002 m. Bounds: off, the mean range error above
+    the 95 % ellipse; on, mean 0.000 m, NEES median 0.70, 88 %. Here (446 detections) the binomial σ of a share
+    near 0.88 is 0.015 and of the mean range error (std 0.05 m) 0.0024 m. Bounds: off, the mean range error above
     +0.015 m and the share inside the 95 % ellipse below 0.75 (today's covariance claims too little); on, the mean
-    within ± 0.01 m, the share at least 0.84 (the measured 0.88 less 3σ) and the NEES median at most 1.39 (χ²'s
+    within ± 0.01 m, the share at least 0.84 (the dev's 0.88 less 2.5σ) and the NEES median at most 1.39 (χ²'s
     own: the covariance not too small for the typical detection). What is left outside (0.12 against 0.05):
     a region holding both shoes split in two, off-white shoes with a gum sole (docs/vision.md)."""
     from fusetrack.evaluation.vision import CLASSES, _reference_of
