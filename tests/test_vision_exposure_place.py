@@ -110,11 +110,13 @@ def test_a_looks_pair_on_the_target_is_kept_and_one_on_the_other_person_refused(
     place cue at A's true position (0.1 m std, the tracker's 99 % gate). Truth: each pair a look found anywhere is
     put into the world with the true laser pose. Every such pair within 0.3 m of A is kept with the cue (the same
     Z_C), every one farther than 0.45 m from A is refused (no detection in that frame); without a cue no look runs.
-    Measured: 9 look pairs on A (0-17 s), 6 off A by 0.5-0.7 m, on B (18-29 s)."""
+    Measured: 9 look pairs on A (0-17 s), 6 off A by 0.5-0.7 m, on B (18-29 s). The local contrast and the leg
+    columns (on by default since session 12) off: the looks as Round 8 measured them, after the colour passes alone."""
     from fusetrack.vision.shoes import EXPOSURE_LOOKS, ShoeConfig
 
     sim = realistic_camera_run("two-rooms-crossing", 5, 30.0, "light")
-    anywhere, cued = (sim.front_end(ShoeConfig(exposure_gains=EXPOSURE_LOOKS, exposure_place=place))
+    anywhere, cued = (sim.front_end(ShoeConfig(exposure_gains=EXPOSURE_LOOKS, exposure_place=place,
+                                                             contrast_fallback=False, leg_column=False))
                       for place in (False, True))
     on_a = off_a = 0
     for t, bgr, laser_pose, a_xy in sim.frames(15):

@@ -196,7 +196,7 @@ def test_black_on_black_shoes_are_found_at_the_bottom_of_the_legs(realistic_came
     from fusetrack.vision.shoes import ShoeConfig
 
     sim = realistic_camera_run("two-rooms-crossing", 6, 60.0, "close to the trousers")
-    off, on = sim.front_end(), sim.front_end(ShoeConfig(leg_column=True))
+    off, on = sim.front_end(ShoeConfig(leg_column=False)), sim.front_end(ShoeConfig(leg_column=True))
     added = 0
     for _, bgr, laser_pose, a_xy in sim.frames(15):
         image = off.frame(bgr)
@@ -321,6 +321,6 @@ def test_the_trousers_model_runs_only_for_the_leg_columns_on_a_value_bin_referen
         return VisionFrontEnd(*ctor, ref, VisionConfig(shoes=shoes)).trousers
 
     assert model(hs, on) is None
-    assert model(value, ShoeConfig(leg_trousers_max_distance=0.3)) is None
+    assert model(value, ShoeConfig(leg_column=False, leg_trousers_max_distance=0.3)) is None
     assert model(value, ShoeConfig(leg_column=True, leg_trousers_max_distance=None)) is None
     assert model(value, on) is not None and not model(value, on).learned

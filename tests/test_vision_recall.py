@@ -122,7 +122,8 @@ def test_a_shoe_seen_by_its_sole_is_kept_when_the_whole_shoe_matches(camera):
     from this image) makes the sole alone over max_colour_distance from the part of the reference the image shows.
     The whole-shoe test (the reference's colours in the box a shoe fills at the region's contact, against the whole
     reference) keeps it: Z_C within 0.15 m of the feet's midpoint; off, no detection (with the local background's
-    second look off too: against the carpet around them the shoes are distinct, and it finds them as well)."""
+    second look and the local contrast off too: against the carpet around them the shoes are distinct, and each
+    finds them as well)."""
     info, base_T_cam, k, d = camera
     rng = np.random.default_rng(2)
     upper, sole, shade = (215, 222, 228), (40, 120, 200), (110, 112, 115)
@@ -140,6 +141,6 @@ def test_a_shoe_seen_by_its_sole_is_kept_when_the_whole_shoe_matches(camera):
     # the detection's D_B (what the tracker's colour gate reads) is the distance that kept the regions
     assert len(dets) == 1 and dets[0].colour_distance < gate
     assert _z_error(dets[0], 0.5 * (1.6 + 1.9) - 0.5 * SHOE[0], 0.0) < 0.15
-    assert _front_end(camera, ref, whole_shoe=False, local_fallback=False).push(img) == []
+    assert _front_end(camera, ref, whole_shoe=False, local_fallback=False, contrast_fallback=False).push(img) == []
     dets = _front_end(camera, ref, whole_shoe=False).push(img)
     assert len(dets) == 1 and _z_error(dets[0], 0.5 * (1.6 + 1.9) - 0.5 * SHOE[0], 0.0) < 0.15

@@ -249,7 +249,7 @@ def test_local_fallback_finds_grey_shoes_that_share_the_walls_colour() -> None:
     ref = reference_from_regions([patch(grey), patch(black, 16)[:7]], value=True)
     assert ref[-1, 0] == pytest.approx(112 / 368) and ref[-1, 2] == pytest.approx(256 / 368)
     inside = lambda r: r.bbox[0] > 0 and r.bbox[1] > 0  # noqa: E731 - a stand-in for the front end's border test
-    assert detect_shoes(img, ref, ShoeConfig(local_fallback=False), accept=inside) is None
+    assert detect_shoes(img, ref, ShoeConfig(local_fallback=False, contrast_fallback=False), accept=inside) is None
     det = detect_shoes(img, ref, ShoeConfig(), accept=inside)
     assert det is not None and det.confidence == pytest.approx(112 / 368)
     assert sorted(r.bbox for r in det.regions) == shoes

@@ -221,8 +221,9 @@ class ShoeConfig(BaseModel):
     # below a white wall is taken for a pair of shoes (tests/test_vision_recall.py): its interior is its own local
     # floor, its corners stand out and are shoe-sized. Round 11 refuses those (contrast_max_quiet) and keeps it off:
     # fresh held out light 0.545 / 0.921 -> 0.659 / 0.931, no second-person frame lost on dev, the fresh set or the
-    # new held-out set, one of 102 on the old held-out set (close to the trousers). True: on.
-    contrast_fallback: bool = False
+    # new held-out set, one of 102 on the old held-out set (close to the trousers). On by default since session 12,
+    # with leg_column, by the fused crossing (vision_rounds.md § Session 12, the defaults). False: off.
+    contrast_fallback: bool = True
     # ... the local floor: the median of V and of S over a square this wide around each pixel (about 2 shoes at
     # 1.5 m; dev light recall 0.885 at 96) [px]
     contrast_window_px: int = Field(64, ge=8)
@@ -266,8 +267,10 @@ class ShoeConfig(BaseModel):
     # trousers of its colour, or to their dark shading, and often the wall behind) is cut at its feet: the dips of
     # its bottom profile, each the region's pixels from that contact up the shape prior's envelope height, kept as
     # candidates when a trouser leg rises above them (the caller's geometry: the vision front end's). Only for
-    # references with value bins (the realistic look's; the plain look's H-S reference never sees it). False: off.
-    leg_column: bool = False
+    # references with value bins (the realistic look's; the plain look's H-S reference never sees it). On by
+    # default since session 12, with the trousers identity (leg_trousers_*) and contrast_fallback, by the fused
+    # crossing (vision_rounds.md § Session 12, the defaults). False: off.
+    leg_column: bool = True
     # ... a trouser leg's radius (the simulator's people: 0.06 m, 12 cm wide at the laser) [m];
     leg_radius_m: float = Field(0.06, gt=0)
     # ... the heights above the contact's floor point where the leg must be there: above the hem (0.10 m) and above
