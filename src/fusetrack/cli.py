@@ -168,9 +168,10 @@ def _cmd_shoes_learn(args: argparse.Namespace) -> int:
     image = cv2.imread(str(args.image), cv2.IMREAD_COLOR)
     if image is None:
         raise InputError(f"{args.image}: not an image OpenCV can read (missing, empty or corrupt)")
-    hist = learn_from_box(image, box, bins=args.bins)  # type: ignore[arg-type]
+    hist = learn_from_box(image, box, bins=args.bins, value=args.value_bins)  # type: ignore[arg-type]
     write_shoe_histogram(args.out, hist, source=f"{args.image} box {args.box}")
-    print(f"{args.out}: {args.bins}x{args.bins} H-S histogram of {box[2]}x{box[3]} px of {args.image}")
+    kind = f"{args.bins}x{args.bins} H-S histogram" + (f" and {args.bins} value bins" if args.value_bins else "")
+    print(f"{args.out}: {kind} of {box[2]}x{box[3]} px of {args.image}")
     return 0
 
 
@@ -612,6 +613,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("image", help="an image file (PNG, JPEG)")
     c.add_argument("--box", required=True, metavar="X,Y,W,H", help="the shoes' box in pixels")
     c.add_argument("--bins", type=int, default=8, help="H and S bins each (default: 8, SPEC §2)")
+    c.add_argument("--value-bins", action="store_true",
+                   help="add a row of value bins for dark and unsaturated pixels (black, white, grey shoes; "
+                        "docs/vision.md); default: the paper's H-S histogram")
     c.add_argument("--out", required=True, help="the histogram YAML to write")
     c.set_defaults(func=_cmd_shoes_learn)
 

@@ -24,7 +24,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from fusetrack.errors import InputError
 from fusetrack.geometry.transform3d import Transform3D
-from fusetrack.vision.colour import DEFAULT_BINS, back_project, check_image, hs_histogram, to_hsv
+from fusetrack.vision.colour import (
+    DEFAULT_BINS,
+    back_project,
+    check_image,
+    hs_histogram,
+    reference_from_regions,
+    to_hsv,
+)
 from fusetrack.vision.projection import project_points
 
 #: The file's ``format`` key.
@@ -119,12 +126,17 @@ def _shoe_height_px(world_T_camera: Transform3D, xy: ArrayLike, K: NDArray, D: N
 
 
 def write_shoe_histogram(path: str | Path, histogram: ArrayLike, source: str = "") -> None:
-    """Write a shoe H-S histogram (m, m) as YAML (``format``, ``bins``, ``channels``, ``histogram``)."""
+    """Write a shoe histogram as YAML (``format``, ``bins``, ``channels``, ``histogram``): H-S (m, m), or H-S plus
+    a last row of value bins (m + 1, m) (``vision.colour``'s value bins for dark and unsaturated pixels)."""
     hist = np.asarray(histogram, dtype=np.float64)
+    value = hist.shape[0] == hist.shape[1] + 1
+    channels = ["hue (OpenCV, 0-180)", "saturation (0-256)"]
+    if value:
+        channels.append(f"last row: {hist.shape[1]} value bins (achromatic pixels: S in the lowest bin or V < 64)")
     doc = {
         "format": SHOE_FILE_FORMAT,
-        "bins": int(hist.shape[0]),
-        "channels": ["hue (OpenCV, 0-180)", "saturation (0-256)"],
+        "bins": int(hist.shape[1]),
+        "channels": channels,
         "source": source,
         "histogram": [[float(v) for v in row] for row in hist],  # full precision: read back exactly
     }
@@ -132,7 +144,8 @@ def write_shoe_histogram(path: str | Path, histogram: ArrayLike, source: str = "
 
 
 def read_shoe_histogram(path: str | Path) -> NDArray[np.float64]:
-    """Read a file of :func:`write_shoe_histogram`: (m, m), sum 1. One-line :class:`InputError` when bad."""
+    """Read a file of :func:`write_shoe_histogram`: (m, m) or, with value bins, (m + 1, m); sum 1. One-line
+    :class:`InputError` when bad."""
     from fusetrack.io.yaml_file import read_yaml
 
     p = Path(path)
@@ -144,18 +157,24 @@ def read_shoe_histogram(path: str | Path) -> NDArray[np.float64]:
         hist = np.asarray(doc["histogram"], dtype=np.float64)
     except (KeyError, TypeError, ValueError):
         raise InputError(f"{p}: 'histogram' must be a square list of numbers") from None
-    if hist.ndim != 2 or hist.shape[0] != hist.shape[1] or hist.shape[0] < 2:
-        raise InputError(f"{p}: 'histogram' must be square (m, m) with m >= 2, got shape {hist.shape}")
+    if hist.ndim != 2 or hist.shape[0] not in (hist.shape[1], hist.shape[1] + 1) or hist.shape[1] < 2:
+        raise InputError(f"{p}: 'histogram' must be (m, m), or (m + 1, m) with value bins, with m >= 2, got shape "
+                         f"{hist.shape}")
     if not np.all(np.isfinite(hist)) or np.any(hist < 0) or hist.sum() <= 0:
         raise InputError(f"{p}: 'histogram' must be finite, non-negative and not all zero")
     return hist / hist.sum()
 
 
-def learn_from_box(image: ArrayLike, box: tuple[int, int, int, int], bins: int = DEFAULT_BINS) -> NDArray[np.float64]:
-    """The H-S histogram of the pixel box ``(x, y, width, height)`` of a BGR image (``fusetrack shoes learn``)."""
+def learn_from_box(image: ArrayLike, box: tuple[int, int, int, int], bins: int = DEFAULT_BINS,
+                   value: bool = False) -> NDArray[np.float64]:
+    """The H-S histogram (bins, bins) of the pixel box ``(x, y, width, height)`` of a BGR image (``fusetrack shoes
+    learn``); with ``value`` H-S plus value bins (bins + 1, bins), sum 1 (``vision.colour.reference_from_regions``:
+    black, white and grey shoes, whose hue says little, get the realistic look's value bins)."""
     pixels = check_image(image)
     x, y, bw, bh = box
     h, w = pixels.shape[:2]
     if bw <= 0 or bh <= 0 or x < 0 or y < 0 or x + bw > w or y + bh > h:
         raise InputError(f"box {x},{y},{bw},{bh}: not inside the {w}x{h} image (X,Y,W,H with W, H > 0)")
+    if value:
+        return reference_from_regions([pixels[y : y + bh, x : x + bw]], bins=bins, value=True)
     return hs_histogram(pixels[y : y + bh, x : x + bw], None, bins)

@@ -1,0 +1,77 @@
+"""``fusetrack shoes learn``: the target's shoe histogram from a box of an image, written for ``--target-shoes FILE``.
+
+Closed forms: a box of three uniform bands (black, light grey, saturated red) has a histogram whose bins and
+shares follow from OpenCV's HSV conversion of those three colours alone; the paper's H-S histogram puts black and
+grey in one bin (both have S = 0), the value bins tell them apart."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from fusetrack.cli import main
+from fusetrack.errors import InputError
+from fusetrack.vision.colour import VALUE_BINS
+from fusetrack.vision.target_shoes import read_shoe_histogram, write_shoe_histogram
+
+BLACK, GREY, RED = (20, 20, 20), (200, 200, 200), (0, 0, 200)  # BGR
+BOX = (10, 20, 40, 30)  # X, Y, W, H [px]
+
+
+def _banded_image(path: Path) -> Path:
+    """A 120 × 80 px PNG (lossless) of a green floor with the box in three 10 px bands: black, grey, red."""
+    img = np.full((80, 120, 3), (40, 110, 40), np.uint8)
+    x, y, w, h = BOX
+    for i, bgr in enumerate((BLACK, GREY, RED)):
+        img[y + 10 * i : y + 10 * (i + 1), x : x + w] = bgr
+    cv2.imwrite(str(path), img)
+    return path
+
+
+def _hsv(bgr: tuple[int, int, int]) -> np.ndarray:
+    return cv2.cvtColor(np.uint8([[bgr]]), cv2.COLOR_BGR2HSV)[0, 0]
+
+
+def test_the_paper_histogram_of_a_box(tmp_path: Path) -> None:
+    """H-S (8, 8): black and grey (S = 0) share the bin (H 0, S 0), red (H 0, S 255) is (0, 7); thirds of the box."""
+    out = tmp_path / "shoes.yaml"
+    assert main(["shoes", "learn", str(_banded_image(tmp_path / "f.png")), "--box", ",".join(map(str, BOX)),
+                 "--out", str(out)]) == 0
+    hist = read_shoe_histogram(out)
+    assert all(_hsv(c)[1] == 0 for c in (BLACK, GREY)) and _hsv(RED)[1] == 255 and _hsv(RED)[0] == 0
+    expected = np.zeros((8, 8))
+    expected[0, 0], expected[0, 7] = 2 / 3, 1 / 3
+    assert hist.shape == (8, 8) and np.allclose(hist, expected, atol=1e-12)
+
+
+def test_value_bins_tell_black_from_grey(tmp_path: Path) -> None:
+    """``--value-bins``: (9, 8); the achromatic pixels go into the last row by V in 4 bins of 64 grey levels
+    (black V = 20 -> bin 0, grey V = 200 -> bin 3), red stays in the H-S bin (0, 7); thirds of the box. Read back
+    as written, and a front end's reference of that shape (the value-bin cues' switch)."""
+    out = tmp_path / "shoes.yaml"
+    assert main(["shoes", "learn", str(_banded_image(tmp_path / "f.png")), "--box", ",".join(map(str, BOX)),
+                 "--value-bins", "--out", str(out)]) == 0
+    hist = read_shoe_histogram(out)
+    assert VALUE_BINS == 4
+    expected = np.zeros((9, 8))
+    expected[8, 20 // 64], expected[8, 200 // 64], expected[0, 7] = 1 / 3, 1 / 3, 1 / 3
+    assert hist.shape == (9, 8) and np.allclose(hist, expected, atol=1e-12)
+
+
+def test_bad_boxes_images_and_files_are_one_line_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    img = _banded_image(tmp_path / "f.png")
+    for box, needle in (("100,70,40,30", "not inside the 120x80 image"), ("1,2,3", "expected X,Y,W,H")):
+        assert main(["shoes", "learn", str(img), "--box", box, "--out", str(tmp_path / "x.yaml")]) == 1
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err
+    (tmp_path / "broken.png").write_bytes(b"\x89PNG\r\n\x1a\n not an image")
+    assert main(["shoes", "learn", str(tmp_path / "broken.png"), "--box", "0,0,4,4", "--out",
+                 str(tmp_path / "x.yaml")]) == 1
+    assert "not an image OpenCV can read" in capsys.readouterr().err
+    for shape in ((8, 9), (10, 8), (1, 1)):
+        write_shoe_histogram(tmp_path / "bad.yaml", np.ones(shape))
+        with pytest.raises(InputError, match="must be \\(m, m\\), or \\(m \\+ 1, m\\)"):
+            read_shoe_histogram(tmp_path / "bad.yaml")
