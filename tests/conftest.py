@@ -118,3 +118,17 @@ def realistic_camera_run() -> Iterator[object]:
     yield make
     for run in made:
         run.close()
+
+
+@pytest.fixture(scope="session")
+def sim_camera():
+    """(CameraInfo, base_T_camera, K, D) of the simulator's camera: its intrinsics (checked) and its mount."""
+    from fusetrack.messages import CameraInfo
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount
+    from fusetrack.vision.projection import camera_matrix, check_intrinsics
+
+    cfg = SimConfig()
+    c = cfg.camera
+    k, d = check_intrinsics(camera_matrix(c.fx, c.fy, c.cx, c.cy), c.distortion())
+    return CameraInfo(0, "camera_optical", c.width, c.height, k, d), camera_mount(cfg), k, d

@@ -16,12 +16,8 @@ import pytest
 
 from fusetrack.errors import InputError
 from fusetrack.geometry.se2 import Pose2D
-from fusetrack.messages import CameraInfo
-from fusetrack.sim.config import SimConfig
-from fusetrack.sim.mount import camera_mount
 from fusetrack.vision.colour import ColourFrame, bhattacharyya_to, reference_from_regions
 from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
-from fusetrack.vision.projection import camera_matrix, check_intrinsics
 from fusetrack.vision.shoes import ShoeConfig, _box_distance
 from test_vision_recall import FLOOR, M, _draw_box, _noisy, _z_error  # the drawn boxes of Round 3's tests
 
@@ -33,12 +29,9 @@ S = 1_000_000_000  # [ns] per second
 
 
 @pytest.fixture(scope="module")
-def camera():
-    """The simulator's camera (intrinsics and mount), as tests/test_vision_recall.py's fixture."""
-    cfg = SimConfig()
-    c = cfg.camera
-    k, d = check_intrinsics(camera_matrix(c.fx, c.fy, c.cx, c.cy), c.distortion())
-    return CameraInfo(0, "camera_optical", c.width, c.height, k, d), camera_mount(cfg), k, d
+def camera(sim_camera):
+    """The simulator's camera (conftest's ``sim_camera``)."""
+    return sim_camera
 
 
 def _scene(camera, rng, target: bool, other: bool) -> np.ndarray:

@@ -12,12 +12,9 @@ import numpy as np
 import pytest
 
 from fusetrack.geometry.se2 import Pose2D
-from fusetrack.messages import CameraInfo
-from fusetrack.sim.config import SimConfig
-from fusetrack.sim.mount import camera_mount
 from fusetrack.vision.colour import reference_from_regions
 from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
-from fusetrack.vision.projection import camera_matrix, check_intrinsics, project_points
+from fusetrack.vision.projection import project_points
 from fusetrack.vision.shoes import ShoeConfig
 
 M = 8
@@ -26,12 +23,9 @@ FLOOR = (150, 60, 40)  # a blue carpet, BGR
 
 
 @pytest.fixture(scope="module")
-def camera():
-    cfg = SimConfig()
-    c = cfg.camera
-    k, d = check_intrinsics(camera_matrix(c.fx, c.fy, c.cx, c.cy), c.distortion())
-    info = CameraInfo(0, "camera_optical", c.width, c.height, k, d)
-    return info, camera_mount(cfg), k, d
+def camera(sim_camera):
+    """The simulator's camera (conftest's ``sim_camera``)."""
+    return sim_camera
 
 
 def _noisy(colour, shape, rng):

@@ -186,20 +186,6 @@ def _white_wall_scene(info, rng: np.random.Generator) -> np.ndarray:
     return img
 
 
-@pytest.fixture(scope="module")
-def sim_camera():
-    """(CameraInfo, base_T_camera, K, D) of the simulator's camera, as tests/test_vision_recall.py's ``camera``."""
-    from fusetrack.messages import CameraInfo
-    from fusetrack.sim.config import SimConfig
-    from fusetrack.sim.mount import camera_mount
-    from fusetrack.vision.projection import camera_matrix, check_intrinsics
-
-    cfg = SimConfig()
-    c = cfg.camera
-    k, d = check_intrinsics(camera_matrix(c.fx, c.fy, c.cx, c.cy), c.distortion())
-    return CameraInfo(0, "camera_optical", c.width, c.height, k, d), camera_mount(cfg), k, d
-
-
 @pytest.mark.parametrize("name", sorted(FLAT_OBJECTS))
 def test_a_flat_object_of_the_shoes_colour_is_not_a_pair_of_shoes(sim_camera, name: str) -> None:
     """A mat, a sheet or a box lid of the white shoes' colour on the carpet, nothing else: the cue's regions are its
