@@ -70,6 +70,12 @@ DARK_V = 64
 VALUE_BINS = 4
 
 
+def has_value_bins(histogram: ArrayLike) -> bool:
+    """Whether ``histogram`` is (m + 1, m): H-S plus a row of value bins (module doc); (m, m) is the paper's H-S."""
+    shape = np.shape(histogram)
+    return len(shape) == 2 and shape[0] == shape[1] + 1
+
+
 def _check_bins(bins: int) -> int:
     if int(bins) != bins or bins < 2:
         raise InputError(f"histogram bins: need an integer >= 2, got {bins}")
@@ -439,7 +445,7 @@ class ColourFrame:
         ref = check_reference(table)
         if ref.shape[1] != self.bins:
             raise InputError(f"reference histogram: {ref.shape[1]} bins, the colour frame has {self.bins}")
-        return ref, ref.shape[0] == ref.shape[1] + 1
+        return ref, has_value_bins(ref)
 
     def _per_code(self, table: NDArray[np.float64], value: bool) -> NDArray[np.float64]:
         """(256,) per code, the table's entry of that code's bin (value bins for the achromatic codes)."""

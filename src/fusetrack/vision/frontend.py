@@ -30,7 +30,7 @@ from fusetrack.geometry.se2 import Pose2D, rotate_translate, rotation_matrix, wr
 from fusetrack.geometry.transform3d import Transform3D
 from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import ConfidenceWeightedEvidence, Detection
-from fusetrack.vision.colour import ColourFrame, check_image, check_reference, remember
+from fusetrack.vision.colour import ColourFrame, check_image, check_reference, has_value_bins, remember
 from fusetrack.vision.contact import contact_edges
 from fusetrack.vision.leg_column import foot_pieces
 from fusetrack.vision.negatives import NegativeMemory
@@ -413,14 +413,14 @@ class VisionFrontEnd:
         #: Boxes of shoes that are not the target's, remembered across push's images (ShoeConfig.negative_model;
         #: value-bin references only, so the plain look's H-S front end is the one before it); None: off.
         self.negatives: NegativeMemory | None = None
-        if (self.config.shoes.negative_model and self.reference.shape[0] == self.reference.shape[1] + 1
+        if (self.config.shoes.negative_model and has_value_bins(self.reference)
                 and light_share(self.reference) < self.config.shoes.negative_max_light_share):
             self.negatives = NegativeMemory(self.reference, self.config.shoes, self._shoe_area)
         sc = self.config.shoes
         #: The target's trousers, learned on line (``ShoeConfig.leg_trousers_max_distance``, vision.trousers): only
         #: with the leg columns and a value-bin reference (the realistic look's); None otherwise.
         self.trousers: TrouserModel | None = None
-        if sc.leg_column and sc.leg_trousers_max_distance is not None and ref.shape[0] == ref.shape[1] + 1:
+        if sc.leg_column and sc.leg_trousers_max_distance is not None and has_value_bins(ref):
             self.trousers = TrouserModel(sc.leg_trousers_min_frames, sc.leg_trousers_window, sc.leg_trousers_share)
         #: The last detection's contact offsets (2,) [px] down to the sole's edge (contact_edge; None: not looked).
         self.last_contact_offsets: NDArray[np.float64] | None = None
@@ -958,7 +958,7 @@ class VisionFrontEnd:
             look_place = self._look_place(target_place_world, laser_pose_world, direction)
         # the memory of not-the-target boxes (ShoeConfig.negative_model) forgets by the stamp: none without one
         known = stamp_ns is not None or getattr(image, "stamp_ns", None) is not None
-        edges = cfg.contact_edge and self.reference.shape[0] == self.reference.shape[1] + 1  # value bins only
+        edges = cfg.contact_edge and has_value_bins(self.reference)  # value bins only
         if edges:
             image = self.frame(image)  # its HSV, for the contact strips (detect takes the frame as it is)
         det = self.detect(image, look_place, stamp if known else None)

@@ -22,7 +22,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fusetrack.vision.colour import ColourFrame, bhattacharyya_to, check_reference, normalised_reference
+from fusetrack.vision.colour import ColourFrame, bhattacharyya_to, check_reference, has_value_bins, normalised_reference
 from fusetrack.vision.shoes import ShoeConfig, ShoeRegion, box_histogram
 
 
@@ -41,7 +41,7 @@ class NegativeMemory:
         self.config = config
         self.shoe_area = shoe_area
         self._to_reference = bhattacharyya_to(self.reference)
-        self._value = self.reference.shape[0] == self.reference.shape[1] + 1
+        self._value = has_value_bins(self.reference)
         #: (stamp [ns], normalised box histogram (m + 1) · m, its distance function) of the remembered boxes
         self.remembered: deque[tuple[int, NDArray[np.float64], Callable[[ArrayLike], float]]] = deque()
         self._frame: ColourFrame | None = None

@@ -45,6 +45,7 @@ from fusetrack.vision.colour import (
     check_reference,
     colour_confidence,
     colour_histogram,
+    has_value_bins,
     normalised_reference,
     shoe_posterior,
 )
@@ -437,7 +438,7 @@ def _find(
 
     frame = colour_frame(image, cfg.bins)
     reference = check_reference(reference, cfg.bins)
-    value = reference.shape[0] == reference.shape[1] + 1  # H-S plus value bins (vision.colour)
+    value = has_value_bins(reference)  # H-S plus value bins (vision.colour)
     table, level, confidence = likelihood_table(frame, reference, cfg)
     local = (force_local or contrast or confidence < cfg.min_confidence) and cfg.local_max_share < 1.0
     if contrast:
@@ -655,7 +656,7 @@ def likelihood_table(
     ref = reference / reference.sum()
     if config.background_prior <= 0:
         return ref / ref.max(), config.backproject_threshold, 1.0
-    value = ref.shape[0] == ref.shape[1] + 1
+    value = has_value_bins(ref)
     if isinstance(hsv, ColourFrame):
         # once per frame, reference and setting: the detector and the colour evidence both ask for it
         key = (ref.shape, ref.tobytes(), config.background_prior, config.posterior_threshold, config.confidence_margin)
@@ -824,7 +825,7 @@ def _with_box_distances(det: ShoeDetection, frame: ColourFrame, reference: Array
     if all(r.box_distance is not None for r in det.regions):
         return det
     ref = check_reference(reference)
-    value, to_whole = ref.shape[0] == ref.shape[1] + 1, bhattacharyya_to(ref)
+    value, to_whole = has_value_bins(ref), bhattacharyya_to(ref)
     regions = tuple(r if r.box_distance is not None else
                     replace(r, box_distance=_box_distance(frame, value, r, margin, to_whole)) for r in det.regions)
     return replace(det, regions=regions)
@@ -840,17 +841,11 @@ def _pooled_box_distance(regions: tuple[ShoeRegion, ...]) -> float:
 _PLAIN_CONFIGS: dict[ShoeConfig, ShoeConfig] = {}
 
 
-def _has_value_bins(reference: ArrayLike) -> bool:
-    """Whether ``reference`` is (m + 1, m), H-S plus value bins (:mod:`fusetrack.vision.colour`)."""
-    shape = np.shape(reference)
-    return len(shape) == 2 and shape[0] == shape[1] + 1
-
-
 def light_share(reference: ArrayLike) -> float:
     """The share [0, 1] of a value-bin reference (m + 1, m) in its value bins above the darkest (V ≥ 64, or S in
     the lowest bin, and not dark: grey, white and off-white); 0 for an H-S reference."""
     ref = np.asarray(reference, dtype=np.float64)
-    if not _has_value_bins(ref) or ref.sum() <= 0:
+    if not has_value_bins(ref) or ref.sum() <= 0:
         return 0.0
     return float(ref[-1, 1:VALUE_BINS].sum() / ref.sum())
 
@@ -897,13 +892,13 @@ def detect_shoes(
     Raises :class:`fusetrack.errors.InputError` for an empty or malformed image or reference.
     """
     cfg = config or ShoeConfig()
-    if not (cfg.leg_column and _has_value_bins(reference)):
+    if not (cfg.leg_column and has_value_bins(reference)):
         column = None  # the plain look's H-S reference: the detector as before, bit for bit
     candidates, seen, confidence, frame = _find(image, reference, cfg, accept, shoe_box)
     box_distance = None
     if cfg.pair_colour_margin is not None and pair is not None:
         ref = check_reference(reference)
-        value, to_whole = ref.shape[0] == ref.shape[1] + 1, bhattacharyya_to(ref)
+        value, to_whole = has_value_bins(ref), bhattacharyya_to(ref)
         cache: dict[int, float] = {}
 
         def box_distance(r: ShoeRegion) -> float:  # each region's once, when the pair choice asks for it
@@ -938,7 +933,7 @@ def detect_shoes(
         if len(alt_kept) == 2:
             candidates, seen, kept = alt, alt_seen, alt_kept
     if (cfg.contrast_fallback and unpaired(kept)
-            and _has_value_bins(reference) and light_share(reference) >= cfg.contrast_min_light_share):
+            and has_value_bins(reference) and light_share(reference) >= cfg.contrast_min_light_share):
         # still no pair: the reference's colours that stand out from the floor around them (vision.shoe_edges)
         alt, alt_seen, _, _ = _find(frame, reference, cfg, accept, shoe_box, contrast=True)
         # the pair as the image's own colour model chooses it (by its boxes' whole colour, pair_colour_margin)
@@ -959,7 +954,7 @@ def detect_shoes(
                 candidates, seen, kept, by_column = alt, alt_seen, alt_kept, True
                 break
     if (cfg.exposure_gains and unpaired(kept)
-            and (look_place is not None or not cfg.exposure_place) and _has_value_bins(reference)):
+            and (look_place is not None or not cfg.exposure_place) and has_value_bins(reference)):
         # no pair at this exposure: the image under other exposures (the value bins move), the most confident pair;
         # an H-S reference (the paper's, the plain look's) sees no exposure (hue and saturation do not move)
         plain = _without_exposure_looks(cfg)

@@ -28,6 +28,7 @@ from fusetrack.vision.colour import (
     DEFAULT_BINS,
     back_project,
     check_image,
+    has_value_bins,
     hs_histogram,
     reference_from_regions,
     to_hsv,
@@ -129,7 +130,7 @@ def write_shoe_histogram(path: str | Path, histogram: ArrayLike, source: str = "
     """Write a shoe histogram as YAML (``format``, ``bins``, ``channels``, ``histogram``): H-S (m, m), or H-S plus
     a last row of value bins (m + 1, m) (``vision.colour``'s value bins for dark and unsaturated pixels)."""
     hist = np.asarray(histogram, dtype=np.float64)
-    value = hist.shape[0] == hist.shape[1] + 1
+    value = has_value_bins(hist)
     channels = ["hue (OpenCV, 0-180)", "saturation (0-256)"]
     if value:
         channels.append(f"last row: {hist.shape[1]} value bins (achromatic pixels: S in the lowest bin or V < 64)")
