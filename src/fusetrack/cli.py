@@ -170,7 +170,7 @@ def _cmd_shoes_learn(args: argparse.Namespace) -> int:
         raise InputError(f"{args.image}: not an image OpenCV can read (missing, empty or corrupt)")
     hist = learn_from_box(image, box, bins=args.bins, value=args.value_bins)  # type: ignore[arg-type]
     write_shoe_histogram(args.out, hist, source=f"{args.image} box {args.box}")
-    kind = f"{args.bins}x{args.bins} H-S histogram" + (f" and {args.bins} value bins" if args.value_bins else "")
+    kind = f"{args.bins}x{args.bins} H-S histogram" + (" and a row of value bins" if args.value_bins else "")
     print(f"{args.out}: {kind} of {box[2]}x{box[3]} px of {args.image}")
     return 0
 

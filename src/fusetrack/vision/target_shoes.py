@@ -157,7 +157,7 @@ def read_shoe_histogram(path: str | Path) -> NDArray[np.float64]:
     try:
         hist = np.asarray(doc["histogram"], dtype=np.float64)
     except (KeyError, TypeError, ValueError):
-        raise InputError(f"{p}: 'histogram' must be a square list of numbers") from None
+        raise InputError(f"{p}: 'histogram' must be a list of equal-length rows of numbers") from None
     if hist.ndim != 2 or hist.shape[0] not in (hist.shape[1], hist.shape[1] + 1) or hist.shape[1] < 2:
         raise InputError(f"{p}: 'histogram' must be (m, m), or (m + 1, m) with value bins, with m >= 2, got shape "
                          f"{hist.shape}")
