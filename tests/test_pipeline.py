@@ -97,6 +97,53 @@ def test_the_learned_shoe_model_is_reusable_and_close_to_the_target_shoes(sim_ba
     assert not np.any(to_b < to_a)
 
 
+def test_an_h_s_shoe_file_keeps_the_h_s_model_when_auto_learns_value_bins(sim_bag: Path, tmp_path: Path) -> None:
+    """``vision.auto_value_bins`` is what ``--target-shoes auto`` learns; a given H-S file (m, m) is the front end's
+    and the tracker's model as it is: the run with the setting on gives the same tracks, byte for byte, as without."""
+    from fusetrack.vision.target_shoes import learn_from_box, write_shoe_histogram
+
+    image = np.zeros((40, 40, 3), np.uint8)
+    image[:, :20] = (0, 0, 200)  # red over black: a shoe file of the paper's kind (a fixed one, not learned here)
+    write_shoe_histogram(tmp_path / "hs.yaml", learn_from_box(image, (0, 0, 40, 40)))
+    (tmp_path / "vb.yaml").write_text(yaml.safe_dump({"vision": {"auto_value_bins": True}}))
+    (tmp_path / "hs_cfg.yaml").write_text(yaml.safe_dump({"vision": {"auto_value_bins": False}}))
+    runs = {}
+    for name in ("vb", "hs_cfg"):
+        summary = _track(sim_bag, tmp_path / name, "--no-mcap", "--target-shoes", str(tmp_path / "hs.yaml"),
+                         "--config", str(tmp_path / f"{name}.yaml"))
+        assert summary["camera"]["reference"].startswith("given")
+        runs[name] = (tmp_path / name / "tracks.csv").read_bytes()
+    assert runs["vb"] == runs["hs_cfg"]
+
+
+def test_auto_with_value_bins_learns_the_target_shoes_on_the_bag(sim_bag: Path, tmp_path: Path) -> None:
+    """``--target-shoes auto`` with ``vision.auto_value_bins``: the model written is H-S plus value bins (9, 8), nearer
+    the target's red shoes than B's blue ones (the simulator's given references of their colours, with value bins),
+    and the target track is never nearer B than A."""
+    from fusetrack.sim.camera import AMBIENT
+    from fusetrack.sim.reader import SimulationReader
+    from fusetrack.vision.colour import bhattacharyya, reference_from_regions
+    from fusetrack.vision.target_shoes import read_shoe_histogram
+
+    (tmp_path / "vb.yaml").write_text(yaml.safe_dump({"vision": {"auto_value_bins": True}}))
+    summary = _track(sim_bag, tmp_path / "o", "--no-mcap", "--config", str(tmp_path / "vb.yaml"))
+    assert summary["camera"]["reference"].startswith("learned")
+    learned = read_shoe_histogram(tmp_path / "o" / "target_shoes.yaml")
+    assert learned.shape == (9, 8)
+    reader = SimulationReader(SCENARIO, SEED, DURATION_S)
+    scenario = reader.run.scenario
+    other = next(w for w in scenario.walkers if w.person_id != scenario.target_id)
+
+    def given(bgr: tuple[int, int, int]) -> np.ndarray:  # shoe_reference's patch, histogrammed with value bins
+        shade = np.linspace(AMBIENT, 1.0, 32)[:, None, None]
+        return reference_from_regions([(np.array(bgr, np.float64) * shade * np.ones((32, 32, 1))).astype(np.uint8)],
+                                      bins=8, value=True)
+
+    assert bhattacharyya(learned, given(scenario.target.shoe_color)) < bhattacharyya(learned, given(other.shoe_color))
+    to_a, to_b = _target_distances(tmp_path / "o")
+    assert len(to_a) > 0.95 * summary["scans"] and not np.any(to_b < to_a)
+
+
 def test_tracks_mcap_reads_back_with_its_message_types(fused: Path) -> None:
     from rosbags.highlevel import AnyReader
 

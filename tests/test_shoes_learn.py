@@ -75,3 +75,44 @@ def test_bad_boxes_images_and_files_are_one_line_errors(tmp_path: Path, capsys: 
         write_shoe_histogram(tmp_path / "bad.yaml", np.ones(shape))
         with pytest.raises(InputError, match="must be \\(m, m\\), or \\(m \\+ 1, m\\)"):
             read_shoe_histogram(tmp_path / "bad.yaml")
+
+
+def _floor_frame_with_shoes() -> tuple[np.ndarray, object, np.ndarray, np.ndarray, tuple[int, int, int, int]]:
+    """A 640 × 480 frame of the simulator's camera (its mount at the origin, its intrinsics) of a uniform green
+    floor with the shoes of a person standing 1.5 m ahead drawn as a 30 × 18 px block of three 6 px bands, grey
+    over red over black, inside the floor square ``learn_shoes_at`` looks at and within a shoe's image height of its
+    bottom; returns the frame, world_T_camera, K, D and the block (X, Y, W, H)."""
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount
+
+    cfg = SimConfig()
+    c = cfg.camera
+    K = np.array([[c.fx, 0.0, c.cx], [0.0, c.fy, c.cy], [0.0, 0.0, 1.0]])
+    D = np.array([c.k1, c.k2, c.p1, c.p2, c.k3])
+    img = np.full((c.height, c.width, 3), (40, 110, 40), np.uint8)
+    block = (300, 270, 30, 18)  # inside the square's box (u 247-393, v 213-304 px) and 18 px < its 22 px shoe height
+    x, y, w, _ = block
+    for i, bgr in enumerate((GREY, RED, BLACK)):
+        img[y + 6 * i : y + 6 * (i + 1), x : x + w] = bgr
+    return img, camera_mount(cfg), K, D, block
+
+
+def test_auto_learns_the_value_row_of_the_shoe_pixels() -> None:
+    """``--target-shoes auto`` (``learn_shoes_at``): the pixels the floor lacks, at the bottom of the person's floor
+    square, are the block, so with ``value`` (``VisionConfig.auto_value_bins``) the model is the block's H-S plus
+    value bins: thirds in value bin 0 (black, V = 20), value bin 3 (grey, V = 200) and H-S bin (0, 7) (red), as
+    ``fusetrack shoes learn --value-bins`` gives for the block's box; without it the paper's H-S (black and grey in
+    (0, 0))."""
+    from fusetrack.vision.target_shoes import learn_from_box, learn_shoes_at
+
+    img, world_T_camera, K, D, block = _floor_frame_with_shoes()
+    person = (1.5, 0.0)
+    value = learn_shoes_at(img, world_T_camera, person, K, D, value=True)
+    expected = np.zeros((9, 8))
+    expected[8, 20 // 64], expected[8, 200 // 64], expected[0, 7] = 1 / 3, 1 / 3, 1 / 3
+    assert value is not None and value.shape == (9, 8) and np.allclose(value, expected, atol=1e-12)
+    assert np.allclose(value, learn_from_box(img, block, value=True), atol=1e-12)
+    hs = learn_shoes_at(img, world_T_camera, person, K, D)
+    expected_hs = np.zeros((8, 8))
+    expected_hs[0, 0], expected_hs[0, 7] = 2 / 3, 1 / 3
+    assert hs is not None and hs.shape == (8, 8) and np.allclose(hs, expected_hs, atol=1e-12)

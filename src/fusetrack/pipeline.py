@@ -544,6 +544,13 @@ def _camera_ready(cam: _CameraState, frame: _Frame, front_end: object) -> bool:
     return True
 
 
+def _auto_value_bins(vision_config: object | None) -> bool:
+    """Whether ``--target-shoes auto`` learns value bins (``VisionConfig.auto_value_bins``; None: the default)."""
+    from fusetrack.vision.frontend import VisionConfig
+
+    return bool((vision_config if vision_config is not None else VisionConfig()).auto_value_bins)  # type: ignore[attr-defined]
+
+
 def _camera_step(
     cam: _CameraState, frame: _Frame, laser_pose: Pose2D, tracker: Tracker, front_end: object, snapshots: bool = True
 ) -> tuple[list[Detection], list[Track] | None] | None:
@@ -583,7 +590,9 @@ def _camera_step(
             if target is None or target.state != CONFIRMED:
                 _count(cam, "frames_before_shoe_model")
                 return None
-            ref = learn_shoes_at(pixels, world_T_camera, target.position, cam.info.K, cam.info.D)  # type: ignore[union-attr]
+            value = _auto_value_bins(cam.setup.vision_config)
+            ref = learn_shoes_at(pixels, world_T_camera, target.position, cam.info.K, cam.info.D,  # type: ignore[union-attr]
+                                 value=value)
             if ref is None:
                 _count(cam, "frames_before_shoe_model")
                 return None

@@ -166,6 +166,11 @@ class VisionConfig(BaseModel):
     contact_edge_height_m: float = Field(0.035, gt=0)  # the highest sole looked for below T [m]
     contact_edge_min_step: float = Field(8.0, ge=0)  # a step: more than this grey-level difference between rows ...
     contact_edge_rel_step: float = Field(0.25, ge=0, le=1)  # ... and than this share of the strip's grey range [-]
+    # The shoe model learned on line (the pipeline's --target-shoes auto, vision.target_shoes.learn_shoes_at): true,
+    # the shoe pixels' H-S plus value bins (m + 1, m), as fusetrack shoes learn --value-bins computes them, which
+    # switches on the value-bin cues above (the local contrast, the leg columns, ...); false, the paper's H-S (m, m).
+    # A given reference (--target-shoes FILE) keeps its own shape either way (docs/pipeline.md, the shoe model's kind).
+    auto_value_bins: bool = False
 
 
 #: Z_C's Jacobian by central differences (VisionFrontEnd._z_covariance_axes): ± this on u1, v1, u2, v2 [px]

@@ -7,9 +7,11 @@ person ahead of the robot):
 * :func:`learn_shoes_at` — the floor square around the person's laser position, up to a shoe's height, is
   projected into the image. The floor's colours come from a ring around it (three times as wide); a pixel
   of the box whose colour the floor lacks is the person's. In each column the shoe is the lowest stretch of
-  such pixels, one shoe high in the image (above: the trousers). Their H-S histogram is the model. The
-  pipeline keeps it only if the shoe detector, given it, finds shoes whose floor contact point is within
-  ``AGREE_M`` of the laser's position: laser and camera agree.
+  such pixels, one shoe high in the image (above: the trousers). Their H-S histogram is the model; with
+  ``value`` (``VisionConfig.auto_value_bins``) the same pixels' H-S plus value bins (m + 1, m), as ``fusetrack shoes
+  learn --value-bins`` computes a box's (:func:`learn_from_box`). The pipeline keeps it only if the shoe
+  detector, given it, finds shoes whose floor contact point is within ``AGREE_M`` of the laser's position: laser
+  and camera agree.
 * :func:`read_shoe_histogram` / :func:`write_shoe_histogram` — the histogram as YAML, written by
   ``fusetrack shoes learn IMAGE --box X,Y,W,H --out FILE`` and read by ``fusetrack track --target-shoes FILE``.
 """
@@ -28,6 +30,7 @@ from fusetrack.vision.colour import (
     DEFAULT_BINS,
     back_project,
     check_image,
+    colour_histogram,
     has_value_bins,
     hs_histogram,
     reference_from_regions,
@@ -77,12 +80,15 @@ def learn_shoes_at(
     K: ArrayLike,
     D: ArrayLike | None,
     bins: int = DEFAULT_BINS,
+    value: bool = False,
 ) -> NDArray[np.float64] | None:
-    """A shoe H-S histogram (bins, bins), sum 1, of the person standing at ``person_xy`` (world [m]), or None.
+    """A shoe H-S histogram (bins, bins), sum 1, of the person standing at ``person_xy`` (world [m]), or None;
+    with ``value`` the same pixels' H-S plus value bins (bins + 1, bins) (``vision.colour.colour_histogram``).
 
     ``image`` (H, W, 3) uint8 BGR; ``world_T_camera`` the camera's optical frame in the world of
     ``person_xy``; ``K``, ``D`` the intrinsics. None when the shoe box is not wholly in the image, has fewer
-    than ``MIN_PIXELS`` pixels, or holds no colour the surrounding floor lacks.
+    than ``MIN_PIXELS`` pixels, or holds no colour the surrounding floor lacks. Which pixels are the shoes does not
+    depend on ``value`` (the floor test is H-S either way); only their histogram does.
     """
     from fusetrack.vision.projection import check_intrinsics
 
@@ -115,6 +121,8 @@ def learn_shoes_at(
     mask = not_floor & (rows >= lowest[None, :] - shoe_px) & (lowest[None, :] >= 0)
     if mask.sum() < MIN_PIXELS // 3:
         return None
+    if value:
+        return colour_histogram(to_hsv(box), mask.astype(np.uint8), bins, value=True)
     return hs_histogram(box, mask.astype(np.uint8), bins)
 
 
