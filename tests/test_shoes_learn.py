@@ -116,3 +116,18 @@ def test_auto_learns_the_value_row_of_the_shoe_pixels() -> None:
     expected_hs = np.zeros((8, 8))
     expected_hs[0, 0], expected_hs[0, 7] = 2 / 3, 1 / 3
     assert hs is not None and hs.shape == (8, 8) and np.allclose(hs, expected_hs, atol=1e-12)
+
+
+def test_auto_learns_nothing_from_a_uniform_or_bad_frame() -> None:
+    """An all-black or saturated frame has no colour the floor ring lacks: no model either kind (the pipeline then
+    waits for a later frame); an empty or mono array is a one-line InputError."""
+    from fusetrack.vision.target_shoes import learn_shoes_at
+
+    img, world_T_camera, K, D, _ = _floor_frame_with_shoes()
+    for fill in (0, 255):
+        for value in (False, True):
+            flat = np.full_like(img, fill)
+            assert learn_shoes_at(flat, world_T_camera, (1.5, 0.0), K, D, value=value) is None
+    for bad in (np.zeros((0, 0, 3), np.uint8), np.zeros((480, 640), np.uint8)):
+        with pytest.raises(InputError):
+            learn_shoes_at(bad, world_T_camera, (1.5, 0.0), K, D, value=True)
