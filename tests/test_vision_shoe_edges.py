@@ -223,3 +223,86 @@ def test_white_shoes_in_front_of_a_white_mat_are_found_by_the_cue(sim_camera) ->
     assert _front_end(sim_camera, ref, contrast_fallback=False).push(img) == []
     dets = _front_end(sim_camera, ref, contrast_fallback=True).push(img)
     assert len(dets) == 1 and _z_error(dets[0], 0.5 * (1.8 + 2.1) - 0.5 * SHOE[0], 0.0) < 0.15
+
+
+# Session 13 (issue 10): the floor seen between the parts of another object (vision.shoe_edges.floor_between).
+def test_the_floor_between_a_dark_objects_parts_is_not_an_object_on_the_floor() -> None:
+    """A light floor (V 170) with a dark object (V 30, 90 × 60 px: two legs and their shoes) around a 20 × 20 px gap
+    of the floor: in a 64 px window the object is most of the pixels, so the near floor at the gap is the object's 30
+    (the gap stands out from it by 140); in a 192 px window the floor is most of them (170, the gap's own V): the gap
+    is the floor seen between the object's parts. A grey shoe (V 100, 30 × 20 px) on the open floor: its near and wide
+    floors are both the floor's 170 (a 600 px block is under half of either window): an object on the floor. A white
+    shoe (V 240) on a dark carpet (V 40) with nothing else: both floors the carpet's 40: an object on the floor."""
+    from fusetrack.vision.shoe_edges import floor_between
+
+    def floors(hsv: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        chans = [np.ascontiguousarray(hsv[:, :, ch]) for ch in (2, 1)]
+        return tuple(local_floor(c, 64) for c in chans), tuple(local_floor(c, 192) for c in chans)  # type: ignore[return-value]
+
+    hsv = np.zeros((480, 640, 3), np.uint8)
+    hsv[:, :, 2] = 170
+    hsv[200:260, 300:390, 2] = 30  # the object
+    hsv[220:240, 335:355, 2] = 170  # the gap of floor inside it
+    hsv[400:420, 100:130, 2] = 100  # a grey shoe on the open floor
+    near, wide = floors(hsv)
+    assert near[0][230, 345] == 30 and wide[0][230, 345] == 170
+    gap = np.ones((20, 20), bool)
+    assert floor_between(hsv, near, wide, (335, 220, 20, 20), gap, 30)
+    assert not floor_between(hsv, near, wide, (100, 400, 30, 20), np.ones((20, 30), bool), 30)
+    carpet = np.zeros((480, 640, 3), np.uint8)
+    carpet[:, :, 2] = 40
+    carpet[300:320, 200:230, 2] = 240
+    near, wide = floors(carpet)
+    assert not floor_between(carpet, near, wide, (200, 300, 30, 20), np.ones((20, 30), bool), 30)
+
+
+@pytest.mark.slow
+def test_the_floor_beside_another_persons_dark_shoes_is_not_the_targets_light_shoes_on_the_simulator() -> None:
+    """Session 13's named case (vision_rounds.md § Session 13): ``two-rooms-crossing`` seed 47, realistic look, the
+    scenario's own appearances: A (the target) in light grey runners on light grey tiles, B (D_B 0.62) in charcoal
+    trainers with white soles under blue jeans. From 21 to 28 s B walks 4-6 m ahead and A's shoes are not found; the
+    cue's regions there were the tiles between B's legs (standing out from B's legs, which fill the 64 px window) and
+    the contact shadow beside B's shoe, a pair 0.13 m from B, and the fused crossing made its target of them. Every
+    camera frame of those 7 s, with the bag's lighting (the camera stream's light phase) and noise from
+    ``default_rng(0)``, through two front ends alone; truth: Z_C put into the world with the true laser pose against
+    B's and A's true positions (0.3 m). Measured: without the floor test 5 detections on B and 1 elsewhere, with it
+    none on B and none elsewhere."""
+    from fusetrack.evaluation.simulated import given_reference
+    from fusetrack.geometry.se2 import Pose2D
+    from fusetrack.sim.config import SimConfig
+    from fusetrack.sim.mount import camera_mount, laser_mount_pose2d
+    from fusetrack.sim.reader import SimulationReader
+    from fusetrack.vision.frontend import VisionConfig, VisionFrontEnd
+
+    cfg = SimConfig.model_validate({"camera": {"look": "realistic"}})
+    reader = SimulationReader("two-rooms-crossing", 47, 30.0, cfg)
+    try:
+        run = reader.run
+        a = next(w for w in run.scenario.walkers if w.person_id == run.scenario.target_id)
+        b = next(w for w in run.scenario.walkers if w.person_id != run.scenario.target_id)
+        ref = given_reference(reader, a.person_id)
+        laser_in_base, info = laser_mount_pose2d(cfg), reader.camera().camera_info(0)
+        fronts = [VisionFrontEnd(info, camera_mount(cfg), laser_in_base, ref,
+                                 VisionConfig(shoes=ShoeConfig(contrast_floor_window_px=window)))
+                  for window in (None, 192)]
+        light_phase = type(run.rngs).from_seed(run.seed).camera.uniform(0.0, 2.0 * np.pi, 2)
+        rng = np.random.default_rng(0)
+        on_b, elsewhere = [0, 0], [0, 0]
+        for t in reader.camera_times:
+            t = float(t)
+            if not 21.0 <= t <= 28.0:
+                continue
+            laser_pose = Pose2D.from_array(run.motion.pose_at(t)[0]).compose(laser_in_base)
+            image = fronts[0].frame(reader.image_at(t, rng, light_phase))
+            for i, fe in enumerate(fronts):
+                for det in fe.push(image):
+                    r, phi = det.measurement.z
+                    xy = laser_pose.transform_points(np.array([[r * math.cos(phi), r * math.sin(phi)]]))[0]
+                    if np.hypot(*(xy - b.position(np.array([t]))[0])) < 0.3:
+                        on_b[i] += 1
+                    elif np.hypot(*(xy - a.position(np.array([t]))[0])) >= 0.3:
+                        elsewhere[i] += 1
+    finally:
+        reader.close()
+    assert on_b[0] >= 3  # the case: B's floor taken without the test
+    assert on_b[1] == 0 and elsewhere[1] <= elsewhere[0]

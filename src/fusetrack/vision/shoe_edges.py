@@ -61,6 +61,36 @@ def contrast_map(frame: ColourFrame, window_px: int, min_diff: int) -> NDArray[n
     return out
 
 
+def floor_between(
+    hsv: NDArray[np.uint8],
+    near_floor: tuple[NDArray[np.uint8], NDArray[np.uint8]],
+    wide_floor: tuple[NDArray[np.uint8], NDArray[np.uint8]],
+    bbox: tuple[int, int, int, int],
+    mask: NDArray[np.bool_],
+    min_diff: int,
+) -> bool:
+    """Whether a cue region is the floor seen between the parts of another object (session 13, the fused crossing
+    seed 47: the tiles between another person's dark legs, above his shoe), not an object on the floor.
+
+    ``hsv`` (H, W, 3) uint8 the image (OpenCV's 8-bit HSV); ``near_floor`` and ``wide_floor`` the (V, S) local
+    floors (:func:`local_floor`, each (H, W) uint8) of the contrast map's window and of a wider one; ``bbox`` (u0,
+    v0, w, h) [px] and ``mask`` (h, w) bool the region. True when, at the region's pixels (medians), the near floor
+    it stood out from is not the wide floor (V or S ``min_diff`` or more apart: an object fills most of the window
+    there) and the region's own colour is the wide floor's (V and S both within ``min_diff``): the region stands out
+    only because the object around it is not the floor. A shoe on the floor stands out from the floor itself."""
+    u0, v0, w, h = bbox
+    ys, xs = np.nonzero(mask)
+    if ys.size == 0:
+        return False
+    ys, xs = ys + v0, xs + u0
+    own = [float(np.median(hsv[ys, xs, ch])) for ch in (2, 1)]
+    near = [float(np.median(c[ys, xs])) for c in near_floor]
+    wide = [float(np.median(c[ys, xs])) for c in wide_floor]
+    moved = max(abs(a - b) for a, b in zip(near, wide, strict=True)) >= min_diff
+    like = max(abs(a - b) for a, b in zip(own, wide, strict=True)) < min_diff
+    return moved and like
+
+
 def quiet_extent(
     hsv: NDArray[np.uint8],
     colour_map: NDArray[np.uint8],

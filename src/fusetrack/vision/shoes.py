@@ -264,6 +264,12 @@ class ShoeConfig(BaseModel):
     # 3.9-4.3 at 2, 4.9-5.1 at 3; dev light recall 0.874 at 0.5 with the limit 1, 0.873 at 1 with 1.5, 0.874 at 3
     # with 3) [-].
     contrast_object_reach: float = Field(2.0, gt=0)
+    # ... and (session 13) a cue region is not the floor seen between the parts of another object: refused when the
+    # local floor it stood out from (contrast_window_px) is not the floor of this wider window (its V or S
+    # contrast_min_diff or more apart at the region: an object, e.g. another person's dark legs and shoes, fills
+    # most of the near window) and the region's own V and S are that wider floor's (vision.shoe_edges.floor_between)
+    # [px]. None: off.
+    contrast_floor_window_px: int | None = Field(None, ge=8)
     # Leg columns (Round 10, vision.leg_column): a region taller than a shoe at its contact (the shoe joined to
     # trousers of its colour, or to their dark shading, and often the wall behind) is cut at its feet: the dips of
     # its bottom profile, each the region's pixels from that contact up the shape prior's envelope height, kept as
@@ -472,6 +478,7 @@ def _find(
     stats = _region_stats(frame, value, binary, target, distance_to_target, cfg.min_area_px)
     rough = sorted(((cv2.contourArea(c), i) for i, c in enumerate(contours)), reverse=True)
     out: list[ShoeRegion] = []
+    floors: tuple | None = None  # the local floors of the contrast pass's floor test, made when first asked
     feet: list[ShoeRegion] = []  # the pieces cut from refused tall regions at their feet (leg columns)
     for _, i in rough[: 2 * cfg.max_candidates]:
         u0, v0, w, h = cv2.boundingRect(contours[i])
@@ -514,6 +521,16 @@ def _find(
             quiet = quiet_extent(frame.hsv, colour_map, standout, (u0, v0, w, h), sub.view(bool), cfg.contrast_min_diff,
                                  cfg.local_margin, cfg.contrast_object_reach, cfg.contrast_open_px)
             kept = quiet <= cfg.contrast_max_quiet
+        if kept and contrast and cfg.contrast_floor_window_px is not None:
+            # not the floor between the parts of another object (vision.shoe_edges.floor_between)
+            from fusetrack.vision.shoe_edges import floor_between, local_floor
+
+            if floors is None:  # the near and the wide local floors, (V, S) each, once per image
+                chans = [np.ascontiguousarray(frame.hsv[:, :, ch]) for ch in (2, 1)]
+                floors = (tuple(local_floor(c, cfg.contrast_window_px) for c in chans),
+                          tuple(local_floor(c, cfg.contrast_floor_window_px) for c in chans))
+            kept = not floor_between(frame.hsv, floors[0], floors[1], (u0, v0, w, h), sub.view(bool),
+                                     cfg.contrast_min_diff)
         # the region as made above when nothing was added to it (most candidates: not kept, no whole-shoe test)
         out.append(region if not kept and whole_dist is None else
                    ShoeRegion((u0, v0, w, h), sub.view(bool), area, centroid, hist, dist, kept, whole_dist))
