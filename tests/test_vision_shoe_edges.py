@@ -191,8 +191,9 @@ def test_a_flat_object_of_the_shoes_colour_is_not_a_pair_of_shoes(sim_camera, na
     """A mat, a sheet or a box lid of the white shoes' colour on the carpet, nothing else: the cue's regions are its
     corners (its interior is its own local floor), shoe-sized, with the floor beside and below; they belong to an
     object of their colour that is not the floor's colour around them and much of which does not stand out
-    (``contrast_max_quiet``): no detection with the cue on. With that test off (None, Round 10's cue) the corners are
-    taken for a pair; the detector without the cue finds nothing either."""
+    (``contrast_max_quiet``): no detection with the cue on. With that test off (None, Round 10's cue, and session 13's
+    floor test off: alone it refuses the sheet's corners too, whose 64 px floor is the sheet) the corners are taken
+    for a pair; the detector without the cue finds nothing either."""
     from test_vision_recall import _draw_box, _front_end, _noisy
 
     info, base_T_cam, k, d = sim_camera
@@ -203,7 +204,8 @@ def test_a_flat_object_of_the_shoes_colour_is_not_a_pair_of_shoes(sim_camera, na
     _draw_box(img, base_T_cam, k, d, x, y, yaw, WHITE, size=size)
     assert _front_end(sim_camera, ref, contrast_fallback=True).push(img) == []
     assert _front_end(sim_camera, ref).push(img) == []
-    assert len(_front_end(sim_camera, ref, contrast_fallback=True, contrast_max_quiet=None).push(img)) == 1
+    assert len(_front_end(sim_camera, ref, contrast_fallback=True, contrast_max_quiet=None,
+                          contrast_floor_window_px=None).push(img)) == 1
 
 
 def test_white_shoes_in_front_of_a_white_mat_are_found_by_the_cue(sim_camera) -> None:

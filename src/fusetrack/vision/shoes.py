@@ -268,8 +268,10 @@ class ShoeConfig(BaseModel):
     # local floor it stood out from (contrast_window_px) is not the floor of this wider window (its V or S
     # contrast_min_diff or more apart at the region: an object, e.g. another person's dark legs and shoes, fills
     # most of the near window) and the region's own V and S are that wider floor's (vision.shoe_edges.floor_between)
-    # [px]. None: off.
-    contrast_floor_window_px: int | None = Field(None, ge=8)
+    # [px]. The fused crossing seed 47 (session 11's): 134 scans on the other person -> 0; dev light recall /
+    # precision 0.8727 / 0.9595 -> 0.8717 / 0.9594; every other crossing run (dev, session 11's, fresh 70-75) the
+    # same. None: off.
+    contrast_floor_window_px: int | None = Field(192, ge=8)
     # Leg columns (Round 10, vision.leg_column): a region taller than a shoe at its contact (the shoe joined to
     # trousers of its colour, or to their dark shading, and often the wall behind) is cut at its feet: the dips of
     # its bottom profile, each the region's pixels from that contact up the shape prior's envelope height, kept as
