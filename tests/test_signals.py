@@ -15,6 +15,10 @@ _SCRIPT = """
 import os, signal, sys, time
 from fusetrack._signals import sigterm_as_interrupt
 
+# Python's own Ctrl-C handler, as in a terminal: a child of a non-interactive shell's background job starts with
+# SIGINT ignored, and then Python installs none
+signal.signal(signal.SIGINT, signal.default_int_handler)
+
 class Finalised:
     def __del__(self):
         os.kill(os.getpid(), signal.{signal_name})
