@@ -471,13 +471,17 @@ def run_pipeline(
             if cam is not None:
                 cam.laser_frame = step.scan.frame_id
                 cam.edges = run.edges  # the front end's mount edges hold the camera's too
+                returns = None  # this scan's returns in the tracking frame, made once for its camera frames
                 while cam.pending and cam.pending[0].stamp_ns <= step.stamp_ns:
+                    if returns is None and step.tracking_pose is not None:
+                        returns = (laser_returns(step.scan, step.tracking_pose),
+                                   laser_people(step.detections, step.tracking_pose))
                     frame = cam.pending.popleft()
                     if frame.stamp_ns < last_stamp:
                         _skip_frame(cam, frame, f"stamp {frame.stamp_ns} ns is before the last step's")
                         continue
                     pose = _interpolate(previous or current, current, frame.stamp_ns)
-                    out = _camera_step(cam, frame, pose, tracker, run.front_end, camera_tracks)
+                    out = _camera_step(cam, frame, pose, tracker, run.front_end, camera_tracks, returns)
                     if out is None:
                         continue
                     dets, tracks = out
@@ -545,10 +549,14 @@ def _camera_ready(cam: _CameraState, frame: _Frame, front_end: object) -> bool:
 
 
 def _camera_step(
-    cam: _CameraState, frame: _Frame, laser_pose: Pose2D, tracker: Tracker, front_end: object, snapshots: bool = True
+    cam: _CameraState, frame: _Frame, laser_pose: Pose2D, tracker: Tracker, front_end: object, snapshots: bool = True,
+    returns: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
 ) -> tuple[list[Detection], list[Track] | None] | None:
     """One camera frame through the vision front end and the tracker; None when it gives no tracker step.
-    ``snapshots`` False: the step's tracks are not made (None; ``Tracker.step``)."""
+    ``snapshots`` False: the step's tracks are not made (None; ``Tracker.step``). ``returns``: the returns (n, 2)
+    [m] of the scan the frame is stepped with and its person detections (k, 2) [m], in the tracking frame
+    (:func:`laser_returns`, :func:`laser_people`), for the vision front end's laser tests of the leg columns' feet
+    and the trousers it learns (``ShoeConfig.leg_laser_support_m``, ``leg_trousers_laser_person_m``)."""
     from fusetrack.vision.frontend import VisionFrontEnd
     from fusetrack.vision.target_shoes import learn_shoes_at
 
@@ -626,7 +634,9 @@ def _camera_step(
             colours = vision.frame(pixels)  # type: ignore[attr-defined]
             dets = vision.push(colours, laser_pose, frame.stamp_ns,  # type: ignore[attr-defined]
                                walking_tracks_world=walking_tracks(tracker, frame.stamp_ns, vision.config),  # type: ignore[attr-defined]
-                               target_place_world=target_place(tracker, frame.stamp_ns) if _looks(vision) else None)
+                               target_place_world=target_place(tracker, frame.stamp_ns) if _looks(vision) else None,
+                               laser_points_world=None if returns is None else returns[0],
+                               laser_people_world=None if returns is None else returns[1])
         colour = vision.colour_evidence(colours, world_T_camera) if tracker.config.use_colour else None  # type: ignore[attr-defined]
     except InputError as exc:
         _skip_frame(cam, frame, str(exc))
@@ -659,6 +669,26 @@ def walking_tracks(tracker: object, stamp_ns: int, vision_config: object) -> NDA
     if fn is None:
         return None
     return fn(stamp_ns, float(vision_config.walking_min_speed_mps))  # type: ignore[attr-defined]
+
+
+def laser_returns(scan: object, laser_pose: Pose2D) -> NDArray[np.float64]:
+    """The returns (n, 2) [m] of a :class:`~fusetrack.messages.LaserScan` in the frame of ``laser_pose`` (the laser's
+    pose there, e.g. the tracking frame): its finite ranges within [range_min, range_max], at their beams' angles."""
+    r = np.asarray(scan.ranges, dtype=np.float64)  # type: ignore[attr-defined]
+    a = scan.angle_min + scan.angle_increment * np.arange(r.size)  # type: ignore[attr-defined]
+    ok = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)  # type: ignore[attr-defined]
+    xy = np.column_stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
+    return laser_pose.transform_points(xy) if len(xy) else np.zeros((0, 2))
+
+
+def laser_people(detections: list[Detection], laser_pose: Pose2D) -> NDArray[np.float64]:
+    """The positions (k, 2) [m] of a scan's laser person detections (range-bearing in its laser frame) in the frame
+    of ``laser_pose``."""
+    rb = [np.asarray(d.measurement.z, dtype=np.float64).reshape(2) for d in detections if d.sensor == LASER]
+    if not rb:
+        return np.zeros((0, 2))
+    a = np.array(rb)
+    return laser_pose.transform_points(np.column_stack([a[:, 0] * np.cos(a[:, 1]), a[:, 0] * np.sin(a[:, 1])]))
 
 
 def _looks(vision: object) -> bool:

@@ -32,7 +32,7 @@ from fusetrack.messages import CameraInfo, CompressedImage
 from fusetrack.types import ConfidenceWeightedEvidence, Detection
 from fusetrack.vision.colour import ColourFrame, check_image, check_reference, has_value_bins, remember
 from fusetrack.vision.contact import contact_edges
-from fusetrack.vision.leg_column import foot_pieces
+from fusetrack.vision.leg_column import foot_pieces, laser_sees_standing
 from fusetrack.vision.negatives import NegativeMemory
 from fusetrack.vision.projection import (
     box_silhouette_areas,
@@ -424,6 +424,12 @@ class VisionFrontEnd:
             self.trousers = TrouserModel(sc.leg_trousers_min_frames, sc.leg_trousers_window, sc.leg_trousers_share)
         #: The last detection's contact offsets (2,) [px] down to the sole's edge (contact_edge; None: not looked).
         self.last_contact_offsets: NDArray[np.float64] | None = None
+        #: The laser's returns (n, 2) [m] in base_link of the image being pushed (push's ``laser_points_world``); None
+        #: without them (no cut pair or trousers frame is then tested against the laser: leg_laser_support_m).
+        self._laser_base: NDArray[np.float64] | None = None
+        #: The laser's person detections (k, 2) [m] in base_link of that image (push's ``laser_people_world``); None
+        #: without them (ShoeConfig.leg_trousers_laser_person_m).
+        self._people_base: NDArray[np.float64] | None = None
 
     # ------------------------------------------------------------------ geometry
     def floor_points_base(self, pixels: ArrayLike) -> NDArray[np.float64]:
@@ -826,6 +832,8 @@ class VisionFrontEnd:
         leg_trousers_max_distance``; :class:`fusetrack.vision.leg_column.FootCutter`): always without the model; before
         it is learned, as ``leg_trousers_required`` says."""
         sc = self.config.shoes
+        if not self.laser_supports(regions):
+            return False  # no laser return where the feet would stand: not feet on the floor (leg_laser_support_m)
         if self.trousers is None:
             return True
         if not self.trousers.learned:
@@ -838,16 +846,49 @@ class VisionFrontEnd:
                 return False
         return True
 
+    def laser_supports(self, regions: tuple[ShoeRegion, ...] | list[ShoeRegion]) -> bool:
+        """Whether the laser sees something standing where the shoe ``regions`` (two) stand: a return of the scan
+        given to :meth:`push` (``laser_points_world``) within ``ShoeConfig.leg_laser_support_m`` of the floor point
+        seen at the midpoint of their bottom-centre pixels. True without a scan or with the test off; False when that
+        floor point is not seen (above the horizon)."""
+        return self._near_laser(regions, self._laser_base, self.config.shoes.leg_laser_support_m)
+
+    def _near_laser(self, regions: tuple[ShoeRegion, ...] | list[ShoeRegion], points: NDArray[np.float64] | None,
+                    limit: float | None) -> bool:
+        """Whether one of ``points`` (n, 2) [m, base_link] lies within ``limit`` [m] of the floor point seen at the
+        midpoint of the ``regions``' bottom-centre pixels; True without points or limit, False when that floor point
+        is not seen."""
+        if points is None or limit is None:
+            return True
+        pix = np.array([[r.bbox[0] + 0.5 * r.bbox[2], r.bbox[1] + r.bbox[3] - 0.5] for r in regions], np.float64)
+        return laser_sees_standing(self.floor_points_base(pix)[:, :2], points, limit)
+
     def _learn_trousers(self, frame: ColourFrame, det: ShoeDetection | None) -> None:
         """The trousers above the pair of shoes found are the target's: a pair found by its colour in an image whose
         colours tell the shoes from the floor (``min_confidence``), or the cut's pair (which matched them, or came
         before they were learned); not a pair of another exposure (``exposure_gains``)."""
         if (self.trousers is None or det is None or det.exposure_gain != 1.0 or len(det.regions) != 2
-                or (not det.leg_column and det.confidence < self.config.shoes.min_confidence)):
+                or (not det.leg_column and det.confidence < self.config.shoes.min_confidence)
+                or not self.laser_supports(det.regions)
+                or not self._near_laser(det.regions, self._people_base, self.config.shoes.leg_trousers_laser_person_m)):
+            # (the last two: a pair where the laser sees nothing standing, leg_laser_support_m, or no person,
+            # leg_trousers_laser_person_m, is not the target's)
             return
         hist = self.trouser_histogram(frame, det.regions)
         if hist is not None:
             self.trousers.add(hist)
+
+    def _in_base(self, points_world: ArrayLike, laser_pose_world: Pose2D) -> NDArray[np.float64]:
+        """Points (n, 2) [m] in the frame of ``laser_pose_world`` (push's) in base_link (where the floor points are):
+        into this image's laser frame, then base_link."""
+        pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 2)
+        return self.laser_in_base.transform_points(laser_pose_world.inverse().transform_points(pts))
+
+    @property
+    def trousers_or_cut(self) -> bool:
+        """Whether this front end runs the leg columns' cut (``ShoeConfig.leg_column``) for its reference (value bins
+        only: an H-S reference, the plain look's, never does)."""
+        return bool(self.config.shoes.leg_column and has_value_bins(self.reference))
 
     # ------------------------------------------------------------------ per image
     def frame(self, image: object) -> ColourFrame:
@@ -919,6 +960,8 @@ class VisionFrontEnd:
         walking_direction_world: float | None = None,
         walking_tracks_world: ArrayLike | None = None,
         target_place_world: TargetPlace | None = None,
+        laser_points_world: ArrayLike | None = None,
+        laser_people_world: ArrayLike | None = None,
     ) -> list[Detection]:
         """Camera detections (0 or 1) of the target in one image.
 
@@ -939,6 +982,12 @@ class VisionFrontEnd:
         (:meth:`_partial_shoe`). ``target_place_world``: the tracker's target predicted to the image's stamp
         (:class:`TargetPlace`, in the frame of ``laser_pose_world``); the exposure looks run only with it (and
         ``laser_pose_world``) and take only a pair inside its gate (``ShoeConfig.exposure_place``).
+        ``laser_points_world`` (n, 2) [m]: the laser's returns of the scan nearest the image, in the frame of
+        ``laser_pose_world`` (the pipeline's); with it (and ``laser_pose_world``) the leg columns' pair is taken, and
+        a pair learned as the target's trousers, only where the laser sees something standing
+        (``ShoeConfig.leg_laser_support_m``, :meth:`laser_supports`). ``laser_people_world`` (k, 2) [m]: the laser's
+        person detections of that scan, in the same frame; with it a pair is learned as the target's trousers only
+        at one of them (``ShoeConfig.leg_trousers_laser_person_m``).
         """
         cfg = self.config
         stamp = _stamp_of(image, stamp_ns)
@@ -961,7 +1010,16 @@ class VisionFrontEnd:
         edges = cfg.contact_edge and has_value_bins(self.reference)  # value bins only
         if edges:
             image = self.frame(image)  # its HSV, for the contact strips (detect takes the frame as it is)
-        det = self.detect(image, look_place, stamp if known else None)
+        self._laser_base = self._people_base = None
+        if laser_pose_world is not None and self.trousers_or_cut:
+            if laser_points_world is not None and cfg.shoes.leg_laser_support_m is not None:
+                self._laser_base = self._in_base(laser_points_world, laser_pose_world)
+            if laser_people_world is not None and cfg.shoes.leg_trousers_laser_person_m is not None:
+                self._people_base = self._in_base(laser_people_world, laser_pose_world)
+        try:
+            det = self.detect(image, look_place, stamp if known else None)
+        finally:
+            self._laser_base = self._people_base = None  # this image's only (detect alone never tests the laser)
         self.last = det
         self.last_contact_offsets = None
         if det is None or (cfg.require_two_shoes and len(det.regions) < 2 and not det.merged):

@@ -188,3 +188,18 @@ def floor_below_share(
         return 0.0
     beside = sum(n * p for n, p in parts) / sum(n for n, _ in parts)  # the strips' pixels pooled
     return float(np.clip(below - beside, 0.0, None).sum())
+
+
+def laser_sees_standing(floor_points: NDArray[np.float64], returns: NDArray[np.float64], limit: float) -> bool:
+    """Whether the laser sees something standing where feet stand: one of ``returns`` (m, 2) [m] (a scan's returns,
+    or its person detections) within ``limit`` [m] of the midpoint of ``floor_points`` (n, 2) [m] (the feet's floor
+    contacts), both in one frame (``ShoeConfig.leg_laser_support_m``). A foot stands under a leg, which the laser, a
+    plane above the floor, sees at the foot; a "foot" that is the higher part of something nearer (a door jamb) has
+    that nearer thing on its bearing instead. False for a floor point not seen (NaN: above the horizon) or no
+    return."""
+    p = np.asarray(floor_points, np.float64).reshape(-1, 2)
+    q = np.asarray(returns, np.float64).reshape(-1, 2)
+    if len(p) == 0 or len(q) == 0 or not np.all(np.isfinite(p)):
+        return False
+    mid = p.mean(axis=0)
+    return bool(np.hypot(q[:, 0] - mid[0], q[:, 1] - mid[1]).min() <= limit)

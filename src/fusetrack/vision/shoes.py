@@ -318,6 +318,21 @@ class ShoeConfig(BaseModel):
     leg_trousers_share: float = Field(0.5, gt=0, le=1)
     # ... and before that: True, the cut gives nothing (no identity, no feet); False, the cut as without it [-].
     leg_trousers_required: bool = False
+    # ... and where the laser sees something standing (session 13, vision_rounds.md § Session 13): given the laser's
+    # scan of the image (VisionFrontEnd.push's laser_points_world, the pipeline's), the cut's pair is taken, and a
+    # pair is learned as the target's trousers, only when a laser return lies within this distance of the pair's
+    # floor point (the midpoint of its two contacts). A foot stands on the floor under a leg, and the laser, a plane
+    # just above the floor, sees that leg where the foot is; a "foot" that is the higher part of something nearer
+    # (crossing seed 36: the dark end of a door jamb 2 m away, its pixels read as a floor contact at 3.8 m, the laser
+    # at that bearing returning 2 m) has no return there, nor has a dark seam of the floor's pattern. Without the
+    # scan (the front end alone, VisionFrontEnd.detect) the test is not made. None: off [m].
+    leg_laser_support_m: float | None = Field(0.35, gt=0)
+    # ... and the trousers are learned only from the people the laser sees: given the laser's person detections of the
+    # image's scan (push's laser_people_world, the pipeline's: the leg detector's), a pair is learned as the target's
+    # trousers only when one of them lies within this distance of the pair's floor point. Crossing seed 36: the model
+    # learned all its frames from the colour's false pairs (a door jamb, before the support test; table legs and a
+    # cabinet at 4-6 m after it), never from a person. Without them the test is not made. None: off [m].
+    leg_trousers_laser_person_m: float | None = Field(0.35, gt=0)
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
