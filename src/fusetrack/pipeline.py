@@ -473,7 +473,10 @@ def run_pipeline(
                 cam.edges = run.edges  # the front end's mount edges hold the camera's too
                 returns = None  # this scan's returns in the tracking frame, made once for its camera frames
                 while cam.pending and cam.pending[0].stamp_ns <= step.stamp_ns:
-                    if returns is None and step.tracking_pose is not None:
+                    if (returns is None and step.tracking_pose is not None
+                            and getattr(cam.vision, "trousers_or_cut", False)):
+                        # only for a front end whose leg columns test the laser (value bins): the paper's H-S
+                        # front end, or auto before its model, never reads them
                         returns = (laser_returns(step.scan, step.tracking_pose),
                                    laser_people(step.detections, step.tracking_pose))
                     frame = cam.pending.popleft()

@@ -160,8 +160,9 @@ class VisionConfig(BaseModel):
     # and gains reach² / 3 (anywhere on the reach). Measured on dev (two-rooms 0-3, crossing 0-7, the true walking
     # direction): T 7.1 px (median) above the true shoe's lowest ground corner, 0.1 px below it after the move;
     # range error mean +0.029 → 0.000 m, NEES mean / median 10.6 / 4.0 → 3.1 / 0.70 (docs/vision.md § Round 11).
-    # Off: on the fused crossing's dev seed 6 (a camera blind to the target) 59 → 75 steps on B, and one frame of the
-    # second person's rejection lost on session 11's light set (the fresh held-out set better in every figure).
+    # Off: with session 12's defaults (vision_rounds.md § Session 13, the contact row) the fused crossing's dev and
+    # 60-65 seeds gain (scans on B 12 → 11, mean error 0.0539 → 0.0506 m) but fresh seed 72 goes onto B (0 → 105
+    # scans), a seed where main's defaults go onto B in one filter draw of three too.
     contact_edge: bool = False
     contact_edge_height_m: float = Field(0.035, gt=0)  # the highest sole looked for below T [m]
     contact_edge_min_step: float = Field(8.0, ge=0)  # a step: more than this grey-level difference between rows ...
