@@ -28,6 +28,10 @@ class StubCamera:
     def leg_row(self, u: float, v: float, height_m: float) -> tuple[float, float]:
         return v - 100.0 * height_m, LEG_W
 
+    def leg_rows(self, pixels: list[tuple[float, float]], heights_m: tuple[float, ...]
+                 ) -> list[tuple[tuple[float, float], ...]]:
+        return [tuple(self.leg_row(u, v, h) for h in heights_m) for u, v in pixels]
+
 
 def _pieces(mask: np.ndarray) -> list:
     return foot_pieces(mask, (0, 0, mask.shape[1], mask.shape[0]), StubCamera(), HEIGHTS, 2.5, 0.5, 3.0, 4,

@@ -39,9 +39,11 @@ class ColumnGeometry(Protocol):
         """(height, width) [px] of the largest shoe's image envelope at contact pixel (u, v); None above the
         horizon."""
 
-    def leg_row(self, u: float, v: float, height_m: float) -> tuple[float, float] | None:
-        """(v_row, width) [px]: the image row of the point ``height_m`` [m] above the floor point seen at contact
-        pixel (u, v), and a trouser leg's image width there; None when it cannot be projected."""
+    def leg_rows(self, pixels: list[tuple[float, float]], heights_m: tuple[float, ...]
+                 ) -> list[tuple[tuple[float, float], ...] | None]:
+        """Per contact pixel (u, v), per height of ``heights_m`` [m]: (v_row, width) [px], the image row of the point
+        that high above the floor point seen at the pixel and a trouser leg's image width there; None for a pixel
+        where one of them cannot be projected."""
 
 
 class FootCutter(Protocol):
@@ -138,8 +140,9 @@ def foot_pieces(
         free[c0 : c1 + 1] = False
         if c1 - c0 + 1 > 2.0 * size[1]:
             continue  # wider than two shoes side by side: a wall's base or a mat's edge, not a foot
-        legs = [geometry.leg_row(u0 + 0.5 * (c0 + c1) + 0.5, v0 + b + 0.5, hm) for hm in (0.0, *heights_m)]
-        if any(g is None for g in legs):
+        # the floor (height 0) and every test height from one back-projection and one projection
+        legs = geometry.leg_rows([(u0 + 0.5 * (c0 + c1) + 0.5, v0 + b + 0.5)], (0.0, *heights_m))[0]
+        if legs is None:
             continue
         if c1 - c0 + 1 < min_width * legs[0][1]:  # type: ignore[index]
             continue  # narrower than a shoe can be (a shoe is about a leg wide from any side): a pole, a table leg
