@@ -27,6 +27,7 @@ from fusetrack.laser.classifier import (
     evaluate,
     find_clusters,
     fit_forest,
+    leg_pairs,
     load_negative_bag,
     load_positive_bag,
     training_set,
@@ -186,6 +187,38 @@ def test_pairing_rule_on_ray_cast_legs() -> None:
     together = _scan(_ray_cast([(2.0, 0.07, 0.08), (2.0, -0.07, 0.08)]))  # touching legs: one wide cluster
     (both,) = detect_people(together, leg, config=cfg)
     assert both.kind == "learned-both" and len(find_clusters(together)) == 1
+
+
+def test_pairing_of_two_people_walking_abreast() -> None:
+    """Two people 0.55 m apart, side by side at 2 m, each with legs 0.25 m apart; the inner legs (nearer each other,
+    0.3 m) are the more probable. By probability the inner legs make one person between the two and the outer
+    legs are left alone; ``pairing="nearest"`` pairs each person's own legs (each the other's nearest leg)."""
+    wide_leg = _stump("n_points", 8, 0.8, 0.95)  # the inner legs (10 points each) p 0.95, the outer (6) 0.8
+    legs = [(2.0, 0.4, 0.04), (2.0, 0.15, 0.06), (2.0, -0.15, 0.06), (2.0, -0.4, 0.04)]  # A outer, inner; B
+    scan = _scan(_ray_cast(legs))
+    cfg = DetectorConfig(threshold=0.5, single_threshold=0.7)
+    by_probability = detect_people(scan, wide_leg, config=cfg)
+    assert [d.kind for d in by_probability] == ["learned-pair", "learned-single", "learned-single"]
+    assert abs(by_probability[0].z[1]) < 0.02  # between the two people, on neither
+    nearest = detect_people(scan, wide_leg, config=cfg.model_copy(update={"pairing": "nearest"}))
+    assert [d.kind for d in nearest] == ["learned-pair"] * 2
+    across = sorted(float(d.z[0] * math.sin(d.z[1])) for d in nearest)  # each person's lateral offset [m]
+    # each between its own person's legs (|y| 0.15-0.4 m: the COG of the points, the inner leg's 10 and the outer's 6)
+    assert across[0] < -0.15 and across[0] > -0.4 and 0.15 < across[1] < 0.4
+
+
+def test_leg_pairs_by_each_order() -> None:
+    """``leg_pairs`` on hand-made centres: within the gap bounds, each leg once, in the order of the rule."""
+    centres = np.array([[0.0, 0.0], [0.0, 0.2], [0.0, 0.55], [0.0, 0.75], [0.0, 3.0]])
+    prob = np.array([0.6, 0.9, 0.9, 0.6, 0.9])
+    cfg = DetectorConfig()  # pairs 0.1-0.6 m apart
+    assert leg_pairs(centres, prob, cfg) == [(1, 2)]  # 0.35 m, product 0.81; 0 and 3 are 0.75 m apart
+    nearest = cfg.model_copy(update={"pairing": "nearest"})
+    assert sorted(leg_pairs(centres, prob, nearest)) == [(0, 1), (2, 3)]
+    # the legs alike in probability: ties go nearest first, and both rules agree
+    even = np.full(5, 0.9)
+    assert sorted(leg_pairs(centres, even, cfg)) == sorted(leg_pairs(centres, even, nearest)) == [(0, 1), (2, 3)]
+    assert leg_pairs(np.zeros((0, 2)), np.zeros(0), nearest) == [] == leg_pairs(centres[:1], prob[:1], nearest)
 
 
 # ----------------------------------------------------------------------------------------- real data

@@ -42,6 +42,7 @@ import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -105,6 +106,10 @@ class DetectorConfig(BaseModel):
     both_width_m: float = Field(0.20, gt=0.0)  # an unpaired leg cluster wider than this is both legs [m]
     pair_gap_min_m: float = Field(0.10, ge=0.0)  # between two legs' centres [m]
     pair_gap_max_m: float = Field(0.60, gt=0.0)  # [m]
+    #: The order legs are paired in (docs/detector.md § 5): ``"probability"`` the most probable pair first (ties
+    #: nearest first); ``"nearest"`` first the legs that are each other's nearest, so the inner legs of two people
+    #: walking abreast are not one person between them. Not the default: one more false track on negative_2.
+    pairing: Literal["probability", "nearest"] = "probability"
     #: Covariance (sigma_range_m, sigma_bearing_rad) and arc correction of the detections.
     legs: LegConfig = Field(default_factory=LegConfig)
     #: The person's position from their leg clusters, 1σ [m] in range and across (the bearing σ is its angle at
@@ -584,19 +589,39 @@ def detect_people(
 
     out: list[LegDetection] = []
     used = np.zeros(len(cl), bool)
-    c = cl.centres[legs]
-    d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=-1)
-    i, j = np.nonzero(np.triu((d >= cfg.pair_gap_min_m) & (d <= cfg.pair_gap_max_m), 1))
-    order = np.lexsort((d[i, j], -(prob[legs[i]] * prob[legs[j]])))
-    for a, b in zip(legs[i[order]], legs[j[order]], strict=True):
-        if not (used[a] or used[b]):
-            used[a] = used[b] = True
-            out.append(person([a, b] if a < b else [b, a], "learned-pair"))
+    for a, b in leg_pairs(cl.centres[legs], prob[legs], cfg):
+        a, b = legs[a], legs[b]
+        used[a] = used[b] = True
+        out.append(person([a, b] if a < b else [b, a], "learned-pair"))
     rest = [k for k in legs if not used[k]]
     width = np.hypot(*(cl.points[cl.ends - 1] - cl.points[cl.starts]).T)
     out += [person([k], "learned-both") for k in rest if width[k] > cfg.both_width_m]
     out += [person([k], "learned-single") for k in rest
             if width[k] <= cfg.both_width_m and prob[k] >= cfg.single_threshold]
+    return out
+
+
+def leg_pairs(centres: NDArray[np.float64], prob: NDArray[np.float64], config: DetectorConfig | None = None
+              ) -> list[tuple[int, int]]:
+    """The pairs ``(a, b)`` (indices, ``a < b``) that :func:`detect_people` makes of leg clusters with ``centres``
+    (k, 2) [m] (one frame) and leg probabilities ``prob`` (k,) [-]: centres ``pair_gap_min_m`` … ``pair_gap_max_m``
+    apart, each cluster used once, taken in the order of ``config.pairing``."""
+    cfg = config or DetectorConfig()
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    p = np.asarray(prob, dtype=np.float64).reshape(-1)
+    d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=-1)
+    i, j = np.nonzero(np.triu((d >= cfg.pair_gap_min_m) & (d <= cfg.pair_gap_max_m), 1))
+    order = np.lexsort((d[i, j], -(p[i] * p[j])))
+    if cfg.pairing == "nearest" and len(c) > 1:
+        nearest = np.argmin(d + np.diag(np.full(len(c), np.inf)), axis=1)
+        mutual = (nearest[i] == j) & (nearest[j] == i)  # each the other's nearest leg: one person's two legs
+        order = np.concatenate([order[mutual[order]], order[~mutual[order]]])
+    used = np.zeros(len(c), bool)
+    out = []
+    for a, b in zip(i[order].tolist(), j[order].tolist(), strict=True):
+        if not (used[a] or used[b]):
+            used[a] = used[b] = True
+            out.append((a, b))
     return out
 
 
