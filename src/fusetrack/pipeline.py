@@ -558,6 +558,15 @@ def _auto_value_bins(vision_config: object | None) -> bool:
     return bool((vision_config if vision_config is not None else VisionConfig()).auto_value_bins)  # type: ignore[attr-defined]
 
 
+def _hs_identity(vision_config: object | None) -> bool:
+    """Whether ``auto`` with value bins reads the identity in H-S (``VisionConfig.auto_identity``; None: the
+    default)."""
+    from fusetrack.vision.frontend import VisionConfig
+
+    cfg = vision_config if vision_config is not None else VisionConfig()
+    return getattr(cfg, "auto_identity", "value_bins") == "hs"
+
+
 def _camera_step(
     cam: _CameraState, frame: _Frame, laser_pose: Pose2D, tracker: Tracker, front_end: object, snapshots: bool = True,
     returns: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
@@ -607,8 +616,14 @@ def _camera_step(
             if ref is None:
                 _count(cam, "frames_before_shoe_model")
                 return None
+            # value bins find the shoes; the paper's H-S histogram of the same pixels reads who they are
+            # (VisionConfig.auto_identity; the value row pools two people's dark shoes into one bin)
+            identity = None
+            if value and _hs_identity(cam.setup.vision_config):
+                identity = learn_shoes_at(pixels, world_T_camera, target.position, cam.info.K,  # type: ignore[union-attr]
+                                          cam.info.D, value=False)  # type: ignore[union-attr]
             candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
-                                       cam.setup.vision_config)
+                                       cam.setup.vision_config, identity)
             colours = candidate.frame(pixels)  # bin codes only: the same for any reference of these bins
             walking = walking_tracks(tracker, frame.stamp_ns, candidate.config)
             place = target_place(tracker, frame.stamp_ns) if _looks(candidate) else None
@@ -619,6 +634,10 @@ def _camera_step(
                 _count(cam, "frames_before_shoe_model")
                 return None  # the camera does not see the shoes where the laser has the target: not yet
             seen = min(agreeing, key=lambda d: _distance_to(d, laser_pose, target.position)).histogram
+            if identity is not None:  # the detection carries the H-S read of its pixels; the detector pools its own
+                read, seen = seen, (candidate.last.histogram if candidate.last is not None else None)
+                if read is not None and float(np.sum(read)) > 0:
+                    identity = np.asarray(read, dtype=np.float64) / float(np.sum(read))
             if seen is not None and float(np.sum(seen)) > 0:
                 # The reference becomes the histogram of the shoe cells the detector found with the first
                 # guess, the way it will histogram these shoes in every later frame; the first guess's region
@@ -627,18 +646,21 @@ def _camera_step(
                 # target_match (0.35), so a rerun given the file never chose a target.
                 ref = np.asarray(seen, dtype=np.float64) / float(np.sum(seen))
                 candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]
-                                           cam.setup.vision_config)
+                                           cam.setup.vision_config, identity)
                 dets = candidate.push(colours, laser_pose, frame.stamp_ns, walking_tracks_world=walking,
                                       target_place_world=place)
             cam.reference, cam.vision = ref, candidate
             cam.stats["learned_reference"] = ref
+            if identity is not None:
+                cam.stats["identity_reference"] = candidate.identity
             cam.stats["reference"] = f"learned at {frame.stamp_ns} ns from track {target.id}"
         else:
             cam.vision = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base,  # type: ignore[arg-type]
                                         cam.reference, cam.setup.vision_config)
             cam.stats["reference"] = "given (--target-shoes FILE)"
-        if tracker.target_reference is None:
-            tracker.target_reference = cam.reference
+        if tracker.target_reference is None:  # the histogram that reads the identity: the tracker's
+            identity = getattr(cam.vision, "identity", None)
+            tracker.target_reference = cam.reference if identity is None else identity
         cam.stats["status"] = "on"
     vision = cam.vision
     try:

@@ -293,7 +293,7 @@ CAMERA_ONLY_FILTERS = ("VPF",)
 def _camera_summary(stats: dict | None, n_steps: int, wanted: bool) -> dict:
     if stats is None:
         return {"status": "off: --no-camera" if not wanted else "off: the log has no image topic"}
-    out = {k: v for k, v in stats.items() if k != "learned_reference"}
+    out = {k: v for k, v in stats.items() if k not in ("learned_reference", "identity_reference")}
     out["tracker_steps"] = n_steps
     return out
 

@@ -201,7 +201,7 @@ def run_once(task: dict) -> dict:
     reader.close()
     out: dict[str, Any] = {"scenario": scenario, "seed": seed, "duration_s": duration_s, "wall_s": round(wall, 2),
                            "members": {}, "camera": {k: v for k, v in (stats.get("camera") or {}).items()
-                                                     if k != "learned_reference"}}
+                                                     if k not in ("learned_reference", "identity_reference")}}
     n_people = truth.people.shape[1]
     for k, m in enumerate(members):
         _, est, tru, err, scores = score_target_track(stamps, estimates[k], truths, n_people, truth.stamps_ns[0],

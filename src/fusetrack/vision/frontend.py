@@ -172,6 +172,12 @@ class VisionConfig(BaseModel):
     # switches on the value-bin cues above (the local contrast, the leg columns, ...); false, the paper's H-S (m, m).
     # A given reference (--target-shoes FILE) keeps its own shape either way (docs/pipeline.md, the shoe model's kind).
     auto_value_bins: bool = False
+    # What reads the target's identity with auto_value_bins (the detections' colour_distance and histogram, the
+    # colour evidence, the tracker's reference): "hs", the paper's H-S histogram (m, m) of the same shoe pixels, while
+    # the detector keeps the value bins (shoe against floor); "value_bins", the value-bin model for both (session
+    # 13). Why: the value row pools two people's dark shoes (black, dark brown) into one bin (crossing 64: their D_B
+    # 0.48 with value bins, 1.00 in H-S; vision_rounds.md § Session 14). A given --target-shoes FILE reads both.
+    auto_identity: Literal["hs", "value_bins"] = "hs"
 
 
 #: Z_C's Jacobian by central differences (VisionFrontEnd._z_covariance_axes): ± this on u1, v1, u2, v2 [px]
@@ -387,6 +393,7 @@ class VisionFrontEnd:
         laser_in_base: Pose2D,
         reference_histogram: ArrayLike,
         config: VisionConfig | None = None,
+        identity_histogram: ArrayLike | None = None,
     ) -> None:
         self.config = config or VisionConfig()
         self.K, self.D = check_intrinsics(camera_info.K, camera_info.D)
@@ -404,6 +411,17 @@ class VisionFrontEnd:
         self._camera_T_base = base_T_camera_optical.inverse()
         ref = check_reference(reference_histogram, self.config.shoes.bins)  # InputError for a bad one
         self.reference = ref / ref.sum()
+        #: The H-S histogram (m, m), sum 1, that reads the detections' identity (their ``colour_distance`` and
+        #: ``histogram``) and the colour evidence, while the detector finds shoes with :attr:`reference` (a value-bin
+        #: one); None: the reference reads both (:meth:`identity_read`; the pipeline's ``auto`` with
+        #: ``auto_identity: hs``, docs/vision_rounds.md § Session 14).
+        self.identity: NDArray[np.float64] | None = None
+        if identity_histogram is not None:
+            ident = check_reference(identity_histogram, self.config.shoes.bins)
+            if has_value_bins(ident):
+                raise InputError(f"identity histogram: expected H-S ({ident.shape[1]}, {ident.shape[1]}), got "
+                                 f"{ident.shape}")
+            self.identity = ident / ident.sum()
         #: The last image's shoe detection (None when nothing was found), for inspection and plots.
         self.last: ShoeDetection | None = None
         #: The walking direction from this front end's own Z_C (shoe_yaw_from "walking_direction").
@@ -1067,14 +1085,41 @@ class VisionFrontEnd:
             self.walking.add(stamp, laser_pose_world.transform_points(np.array([[r * math.cos(phi),
                                                                                   r * math.sin(phi)]]))[0])
         rb = RangeBearing(CAMERA, z, cov, stamp)
+        if self.identity is not None:
+            hist, dist = self.identity_read(self.frame(image), det)
+            return [Detection(CAMERA, rb, dist, hist)]
         return [Detection(CAMERA, rb, det.colour_distance, det.histogram)]
+
+    def identity_read(self, frame: ColourFrame, det: ShoeDetection) -> tuple[NDArray[np.float64], float]:
+        """The detection's identity read with :attr:`identity` (H-S): the pooled H-S histogram (m, m), sum 1, of the
+        kept regions' pixels (each region by its area, as the detector pools them) and its D_B [-] to the part of
+        the identity histogram this image can show as shoe (its bins whose shoe posterior against the image's H-S
+        histogram reaches the level; below ``min_confidence``, the paper's back-projection level of the histogram
+        alone), as an H-S reference's detection reads. Why: the value row pools every achromatic pixel (S in the
+        lowest bin or V < ``DARK_V``) into 4 bins by brightness, so two people's dark shoes (black, dark brown)
+        fall into one bin and read alike (crossing 64: D_B 0.48 with value bins, 1.00 in H-S), while the detector
+        needs those bins to tell a dark shoe from the floor (docs/vision_rounds.md § Session 14)."""
+        from fusetrack.vision.colour import bhattacharyya
+        from fusetrack.vision.shoes import likelihood_table
+
+        ident = self.identity
+        assert ident is not None
+        areas = np.array([r.area for r in det.regions], dtype=np.float64)
+        hist = sum(a * frame.histogram(False, r.mask.view(np.uint8), r.bbox)
+                   for a, r in zip(areas, det.regions, strict=True)) / areas.sum()
+        sc = self.config.shoes
+        table, level, confidence = likelihood_table(frame, ident, sc)
+        if confidence < sc.min_confidence:
+            table, level = ident / ident.max(), sc.backproject_threshold
+        seen = np.where(table >= level, ident, 0.0)
+        return hist, float(bhattacharyya(hist, seen if seen.sum() > 0 else ident))
 
     def colour_evidence(
         self, image: object, world_T_camera: Transform3D, reference: ArrayLike | None = None
     ) -> ColourEvidence:
         """:func:`colour_evidence` with this front end's calibration and settings (default: its own reference).
         ``image`` as :meth:`push`; give both the same :meth:`frame` to convert its colours once."""
-        ref = self.reference if reference is None else reference
+        ref = (self.reference if self.identity is None else self.identity) if reference is None else reference
         return _colour_evidence(self.frame(image), world_T_camera, ref, self.K, self.D, self.config)
 
 
