@@ -82,11 +82,11 @@ def test_the_front_ends_identity_read_of_a_detection(sim_camera) -> None:  # noq
 
 @pytest.mark.slow
 def test_auto_with_value_bins_reads_the_identity_in_h_s_on_a_simulated_run() -> None:
-    """``run_pipeline`` with ``--target-shoes auto``'s setup (reference None) and ``auto_value_bins`` on a 12 s
-    realistic crossing (seed 64: A black trainers with white soles, B dark brown leather): the detector's model has
-    value bins (9, 8), the identity is H-S (8, 8), the tracker's reference is the identity, every camera detection
-    carries an H-S histogram, and the identity is nearer A's true shoes than B's by more than the value-bin model
-    is (truth: the look's reference patches, as ``given_reference`` renders them)."""
+    """``run_pipeline`` with ``--target-shoes auto``'s setup (reference None), ``auto_value_bins`` and
+    ``auto_identity: hs`` on a 12 s realistic crossing (seed 64: A black trainers with white soles, B dark brown
+    leather): the detector's model has value bins (9, 8), the identity is H-S (8, 8), the tracker's reference is the
+    identity, every camera detection carries an H-S histogram, and the identity is nearer A's true shoes than B's by
+    more than the value-bin model is (truth: the look's reference patches, as ``given_reference`` renders them)."""
     import cv2
 
     from fusetrack.pipeline import CameraSetup, run_pipeline
@@ -99,7 +99,8 @@ def test_auto_with_value_bins_reads_the_identity_in_h_s_on_a_simulated_run() -> 
     reader = SimulationReader("two-rooms-crossing", 64, 12.0, config=sim, with_camera=True)
     try:
         tracker = Tracker(TrackerConfig(use_colour=True), "FPF", 100, np.random.default_rng(64))
-        camera = CameraSetup(IMAGE, CAMERA_INFO, reference=None, vision_config=VisionConfig(auto_value_bins=True))
+        camera = CameraSetup(IMAGE, CAMERA_INFO, reference=None,
+                             vision_config=VisionConfig(auto_value_bins=True, auto_identity="hs"))
         stats: dict = {}
         shapes = set()
         with warnings.catch_warnings():

@@ -175,9 +175,12 @@ class VisionConfig(BaseModel):
     # What reads the target's identity with auto_value_bins (the detections' colour_distance and histogram, the
     # colour evidence, the tracker's reference): "hs", the paper's H-S histogram (m, m) of the same shoe pixels, while
     # the detector keeps the value bins (shoe against floor); "value_bins", the value-bin model for both (session
-    # 13). Why: the value row pools two people's dark shoes (black, dark brown) into one bin (crossing 64: their D_B
-    # 0.48 with value bins, 1.00 in H-S; vision_rounds.md § Session 14). A given --target-shoes FILE reads both.
-    auto_identity: Literal["hs", "value_bins"] = "hs"
+    # 13). Why "hs": the value row pools two people's dark shoes (black, dark brown) into one bin (crossing 64: their
+    # D_B 0.48 with value bins, 1.00 in H-S; 0 instead of 12, 65, 6 scans on B). Why not by default: over the seen
+    # runs it is on B more often than "value_bins" (128 against 120 scans; crossing 3 draw 1000 109 against 0), fresh
+    # crossing 80 goes 0 -> 23, 27 (value bins 124, 35) and the target is lost for a while on seen crossings 3, 4,
+    # 61 (vision_rounds.md § Session 14). A given --target-shoes FILE reads both.
+    auto_identity: Literal["hs", "value_bins"] = "value_bins"
 
 
 #: Z_C's Jacobian by central differences (VisionFrontEnd._z_covariance_axes): ± this on u1, v1, u2, v2 [px]
