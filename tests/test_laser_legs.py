@@ -121,6 +121,66 @@ def test_a_moving_leg_pairs_with_the_nearest_standing_leg():
         extract_legs(scan, moving[:-1])
 
 
+def _abreast_in_step():
+    """Two people walking abreast away from the laser, 0.54 m apart (centres at y = ±0.27 m, x = 2.075 m), in step:
+    each has the left leg in swing (moving, 0.125 m ahead) and the right in stance (static), feet 0.2 m apart
+    across, so the two moving legs are |AB| = 0.54 m apart (under G_max) and each 0.32 m from its own stance leg."""
+    a_swing, a_stance, b_swing, b_stance = (2.2, 0.37), (1.95, 0.17), (2.2, -0.17), (1.95, -0.37)
+    scan = arcs_scan([a_swing, a_stance, b_swing, b_stance])
+    legs = {}
+    for s in find_segments(scan):
+        name = min(("a_swing", a_swing), ("a_stance", a_stance), ("b_swing", b_swing), ("b_stance", b_stance),
+                   key=lambda kv: math.dist(kv[1], s.centre))[0]
+        legs[name] = s
+    assert len(legs) == 4 and all(s.kind == "leg" for s in legs.values())
+    moving = np.zeros(scan.n_beams, bool)
+    moving[legs["a_swing"].beams] = moving[legs["b_swing"].beams] = True
+    centres = np.array([[2.075, 0.27], [2.075, -0.27]])  # each person between his two leg axes
+    return scan, moving, centres
+
+
+def test_people_abreast_in_step_the_paper_rule_pairs_their_swinging_legs_in_the_gap():
+    """The mechanism behind the fused crossing's pull into the gap (docs/vision_rounds.md § Session 14): the paper's
+    rule pairs the two moving legs first, one "person" between the two people, and never looks at the stance legs."""
+    scan, moving, centres = _abreast_in_step()
+    (det,) = extract_legs(scan, moving)
+    assert det.kind == "pair"
+    off = np.linalg.norm(centres - det.position, axis=1)
+    assert off.min() > 0.15  # on neither person: the midpoint of the swinging legs, 0.27 m aside of each axis
+    # the COG of two arcs' near sides: the legs' midpoint (2.2, 0.10) less the arc offset along the beam
+    mid = np.array([2.2, 0.10])
+    assert np.linalg.norm(det.position - mid) < 0.06
+
+
+def test_people_abreast_in_step_the_nearest_rule_pairs_each_swinging_leg_with_its_own_stance_leg():
+    scan, moving, centres = _abreast_in_step()
+    dets = extract_legs(scan, moving, LegConfig(pairing="nearest"))
+    assert sorted(d.kind for d in dets) == ["paired-with-static", "paired-with-static"]
+    for d in dets:  # each on one person: the COG of his two legs' near sides, ~5 cm short of the axes' midpoint
+        assert np.linalg.norm(centres - d.position, axis=1).min() < 0.07
+    assert {int(np.argmin(np.linalg.norm(centres - d.position, axis=1))) for d in dets} == {0, 1}
+
+
+def test_the_nearest_rule_is_the_paper_rule_when_the_moving_legs_are_each_others_nearest():
+    """One person with both legs moving (0.3 m apart) beside a standing leg-shaped object 0.45 m from the nearer leg:
+    both rules give the one pair of moving legs; a lone moving leg still takes its nearest standing leg; without a
+    motion mask (nothing static) the rules are the same."""
+    scan = arcs_scan([(1.6, 0.15), (1.6, -0.15), (1.6, -0.60)], walls=np.array([[3.0, -2.0, 3.0, 2.0]]))
+    legs = sorted((s for s in find_segments(scan) if s.kind == "leg"), key=lambda s: s.centre[1])
+    moving = np.zeros(scan.n_beams, bool)
+    moving[legs[1].beams] = moving[legs[2].beams] = True
+    for mask in (moving, None):
+        paper = extract_legs(scan, mask)
+        near = extract_legs(scan, mask, LegConfig(pairing="nearest"))
+        assert [(d.kind, d.beams.tolist()) for d in paper] == [(d.kind, d.beams.tolist()) for d in near]
+    (det,) = extract_legs(scan, moving, LegConfig(pairing="nearest"))
+    assert det.kind == "pair" and det.position[1] == pytest.approx(0.0, abs=0.01)
+    lone = np.zeros(scan.n_beams, bool)
+    lone[legs[1].beams] = True  # y = -0.15: the leg at +0.15 (0.30 m) is nearer than the object at -0.60 (0.45 m)
+    (det,) = extract_legs(scan, lone, LegConfig(pairing="nearest"))
+    assert det.kind == "paired-with-static" and det.position[1] == pytest.approx(0.0, abs=0.01)
+
+
 # ---------------------------------------------------------------- the simulator
 
 DURATION_S = 30.0
@@ -184,6 +244,39 @@ def test_sim_detections_against_the_truth(sim):
     assert -0.08 < err[:, 0].mean() < -0.03  # the COG's arc offset (docs/noise.md: -5.4 cm)
     assert err[:, 2].mean() < 0.08 and err[:, 0].std() < 0.03 and abs(math.degrees(err[:, 1].mean())) < 0.5
     assert abs(cerr[:, 0].mean()) < 0.02 and cerr[:, 2].mean() < err[:, 2].mean() - 0.02
+
+
+@pytest.mark.slow
+def test_sim_crossing_people_abreast_no_detection_between_them_with_the_nearest_rule():
+    """The realistic crossing's seed 72 (docs/vision_rounds.md § Session 14), laser only, the scans taken at the true
+    laser poses: from 20.3 to 28.4 s A and B walk abreast 0.55 m apart and in step. Each detection of 20-29 s against
+    the simulator's truth: on A or B (within 0.15 m), between them (0.15 m or more from each, within 0.45 m of
+    both), or false (more than 0.5 m from everyone). Measured (30 s run): the paper's rule 19 on A, 13 on B, 32
+    between, 0 false; the nearest rule 53, 45, 0, 0."""
+    reader = SimulationReader("two-rooms-crossing", 72, DURATION_S, with_camera=False)
+    truth = simulate_truth("two-rooms-crossing", 72, DURATION_S, config=reader.config)
+    ids = [truth.target_id] + sorted(p for p in truth.people if p != truth.target_id)
+    det = MotionDetector()
+    counts = {"paper": Counter(), "nearest": Counter()}
+    for k, msg in enumerate(reader.messages(["/scan"])):
+        out = det.push(msg.data, Pose2D.from_array(truth.laser_pose[k]))
+        j = k - 1  # the detector's scan is the one before
+        if out is None or not 20.0 <= truth.times_s[j] <= 29.0:
+            continue
+        laser = Pose2D.from_array(truth.laser_pose[j])
+        people = np.array([truth.people[p][j, :2] for p in ids])
+        for name, cfg in (("paper", LegConfig()), ("nearest", LegConfig(pairing="nearest"))):
+            for d in extract_legs(out.scan, out.moving, cfg):
+                far = np.linalg.norm(people - laser.transform_points(d.position[None])[0], axis=1)
+                counts[name]["A"] += bool(far[0] < 0.15)
+                counts[name]["B"] += bool(far[1] < 0.15)
+                counts[name]["between"] += bool(far[:2].min() >= 0.15 and far[:2].max() < 0.45)
+                counts[name]["false"] += bool(far.min() > 0.5)
+    paper, near = counts["paper"], counts["nearest"]
+    print(f"\npaper {dict(paper)}, nearest {dict(near)}")
+    assert paper["between"] >= 20  # the mechanism: the two people's swinging legs made one "person" in the gap
+    assert near["between"] == 0 and near["false"] == 0 == paper["false"]
+    assert near["A"] >= paper["A"] + 20 and near["B"] >= paper["B"] + 20  # each swinging leg with its own stance leg
 
 
 def test_sim_geometric_detector_on_all_points_finds_the_clutter(sim):

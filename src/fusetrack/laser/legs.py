@@ -15,6 +15,15 @@
 5. **COG** of both legs' points → Z_L = [r, φ] in the laser frame (Eq. 1), with the covariance
    diag(σ_r², σ_φ²) of the measured laser error (docs/noise.md: 1.3 cm, 0.27°).
 
+**Pairing rule** (``pairing``). ``"paper"`` (default): moving legs are paired with each other first, then the leftovers
+with static legs. ``"nearest"``: the moving legs' candidate partners, the other moving legs and the static legs
+alike, are taken in one nearest-first pass (G_min … G_max; each segment used once, two static legs never paired).
+Why: a walking person has one leg in swing and one in stance, and the stance leg, on the floor, is static to the
+3-scan test; two people walking abreast and in step swing their legs on the same side at once, their moving legs
+|AB| apart, and when |AB| ≤ G_max the paper's rule pairs them into one "person" in the gap between the two while
+each moving leg's own stance leg, 0.2-0.45 m from it, is left out (docs/vision_rounds.md § Session 14: the fused
+crossing's seeds 1 and 72, where the target's track took those pairs and walked onto the other person).
+
 The gap G is measured between the two legs' centres: the paper's 15-55 cm would leave no room for two
 legs side by side (axes 20 cm apart, surfaces 8 cm apart) if it were the gap between their surfaces.
 
@@ -63,6 +72,9 @@ class LegConfig(BaseModel):
     width_max_m: float = Field(0.45, gt=0.0)  # W_max: wider is dropped [m] (§2.2)
     pair_gap_min_m: float = Field(0.15, ge=0.0)  # G_min, between the two legs' centres [m] (§2.2)
     pair_gap_max_m: float = Field(0.55, gt=0.0)  # G_max [m] (§2.2)
+    #: How single legs are paired (module doc): "paper", moving legs with each other first, then the leftovers with
+    #: static legs; "nearest", a moving leg with its nearest moving or static leg, in one nearest-first pass.
+    pairing: Literal["paper", "nearest"] = "paper"
     #: How S_min/S_max follow the scanner's resolution: "scaled" × 0.5°/Δθ, "range" also × r_ref/r, "paper" fixed.
     count_rule: Literal["scaled", "range", "paper"] = "scaled"
     reference_resolution_deg: float = Field(0.5, gt=0.0)  # the paper's scanner: LMS-200, 361 beams over 180° [deg]
@@ -262,6 +274,8 @@ def extract_legs(
     segs = find_segments(scan, moving, cfg)
     out = [_detection(s.points, s.beams, "both", cfg) for s in segs if s.kind == "both"]
     singles = [s for s in segs if s.kind == "leg"]
+    if cfg.pairing == "nearest" and singles and moving is not None:
+        return out + _nearest_pairs(scan, moving, singles, cfg)
     paired: set[int] = set()
     for i, j in _greedy_pairs(singles, singles, cfg, same=True):
         out.append(_merge(singles[i], singles[j], "pair", cfg))
@@ -273,3 +287,32 @@ def extract_legs(
         for i, j in _greedy_pairs(rest, partners, cfg, same=False):
             out.append(_merge(rest[i], partners[j], "paired-with-static", cfg))
     return out
+
+
+def _nearest_pairs(
+    scan: LaserScan, moving: NDArray[np.bool_], singles: list[Segment], cfg: LegConfig
+) -> list[LegDetection]:
+    """``pairing="nearest"``: each moving single leg of ``singles`` paired with its nearest partner among the other
+    moving legs and the static leg-shaped segments of ``scan`` (centres G_min … G_max apart), nearest pairs first,
+    each segment used once; the detections "pair" (two moving legs) first, then "paired-with-static", as the paper's
+    rule orders them."""
+    static = ~np.asarray(moving, dtype=bool)
+    partners = singles + [s for s in find_segments(scan, static, cfg) if s.kind == "leg"]
+    n = len(singles)
+    ca = np.array([s.centre for s in singles])
+    cb = np.array([s.centre for s in partners])
+    d = np.linalg.norm(ca[:, None, :] - cb[None, :, :], axis=-1)  # (n, n + static)
+    ok = (d >= cfg.pair_gap_min_m) & (d <= cfg.pair_gap_max_m)
+    ok[:, :n] &= np.triu(np.ones((n, n), dtype=bool), 1)  # a moving-moving pair once, as (i, j) with i < j
+    used: set[int] = set()  # indices into partners (the moving legs are its first n)
+    pairs: list[tuple[int, int]] = []
+    for flat in np.argsort(np.where(ok, d, np.inf), axis=None, kind="stable"):
+        i, j = (int(v) for v in np.unravel_index(flat, d.shape))
+        if not ok[i, j]:
+            break
+        if i in used or j in used:
+            continue
+        used |= {i, j}
+        pairs.append((i, j))
+    both = [_merge(singles[i], partners[j], "pair", cfg) for i, j in pairs if j < n]
+    return both + [_merge(singles[i], partners[j], "paired-with-static", cfg) for i, j in pairs if j >= n]
