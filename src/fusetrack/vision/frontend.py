@@ -735,7 +735,24 @@ class VisionFrontEnd:
     def _pair(self, a: ShoeRegion, b: ShoeRegion) -> bool:
         # ShoePrior.pair_distance, from this image's envelopes
         pa, pb = self._envelope(a.bbox).floor, self._envelope(b.bbox).floor
-        return float(np.hypot(*(pa - pb))) <= self.config.shoes.max_feet_apart_m
+        if float(np.hypot(*(pa - pb))) > self.config.shoes.max_feet_apart_m:
+            return False
+        limit = self.config.shoes.pair_one_person_m
+        return limit is None or self._people_base is None or not self._two_people(a, b, self._people_base, limit)
+
+    def _two_people(self, a: ShoeRegion, b: ShoeRegion, people: NDArray[np.float64], limit: float) -> bool:
+        """Whether the regions ``a`` and ``b`` stand under two different ones of the laser's ``people`` (k, 2) [m,
+        base_link]: each one's floor contact (its bottom-centre pixel) nearest to another of them, within ``limit`` [m]
+        of it (``ShoeConfig.pair_one_person_m``)."""
+        if len(people) < 2:
+            return False
+        pix = np.array([[r.bbox[0] + 0.5 * r.bbox[2], r.bbox[1] + r.bbox[3] - 0.5] for r in (a, b)], np.float64)
+        floor = self.floor_points_base(pix)[:, :2]
+        if not np.all(np.isfinite(floor)):
+            return False
+        d = np.hypot(floor[:, None, 0] - people[None, :, 0], floor[:, None, 1] - people[None, :, 1])  # (2, k)
+        owner = d.argmin(axis=1)
+        return bool(owner[0] != owner[1] and d[0, owner[0]] <= limit and d[1, owner[1]] <= limit)
 
     def _shoe_box(self, region: ShoeRegion) -> tuple[int, int, int, int]:
         """The image box (u0, v0, width, height) [px] a shoe at the region's floor contact fills: the region's columns,
@@ -1020,7 +1037,8 @@ class VisionFrontEnd:
         if laser_pose_world is not None and self.trousers_or_cut:
             if laser_points_world is not None and cfg.shoes.leg_laser_support_m is not None:
                 self._laser_base = self._in_base(laser_points_world, laser_pose_world)
-            if laser_people_world is not None and cfg.shoes.leg_trousers_laser_person_m is not None:
+            if laser_people_world is not None and (cfg.shoes.leg_trousers_laser_person_m is not None
+                                                   or cfg.shoes.pair_one_person_m is not None):
                 self._people_base = self._in_base(laser_people_world, laser_pose_world)
         try:
             det = self.detect(image, look_place, stamp if known else None)

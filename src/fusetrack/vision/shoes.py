@@ -341,6 +341,13 @@ class ShoeConfig(BaseModel):
     # learned all its frames from the colour's false pairs (a door jamb, before the support test; table legs and a
     # cabinet at 4-6 m after it), never from a person. Without them the test is not made. None: off [m].
     leg_trousers_laser_person_m: float | None = Field(0.35, gt=0)
+    # A pair is one person's (session 14, vision_rounds.md § Session 14): given the laser's person detections of the
+    # image's scan (push's laser_people_world, the pipeline's), two regions are not a pair when each one's floor contact
+    # is nearest to another of those people and within this distance of it: a shoe stands under its owner's legs, so
+    # a "pair" of one shoe under each of two people the laser sees apart is a shoe of each (the crossing's seeds 41 and
+    # 43: such pairs in the gap between A and B took the target's track there). Value-bin references only (the laser is
+    # given to a front end whose leg columns test it); without the people the test is not made. None: off [m].
+    pair_one_person_m: float | None = None
 
 
 #: Round 8's exposure gains (ShoeConfig.exposure_gains): 1/0.6 and 1/1.4, the simulator's auto-exposure range
