@@ -551,20 +551,19 @@ def _camera_ready(cam: _CameraState, frame: _Frame, front_end: object) -> bool:
     return True
 
 
-def _auto_value_bins(vision_config: object | None) -> bool:
-    """Whether ``--target-shoes auto`` learns value bins (``VisionConfig.auto_value_bins``; None: the default)."""
-    from fusetrack.vision.frontend import VisionConfig
-
-    return bool((vision_config if vision_config is not None else VisionConfig()).auto_value_bins)  # type: ignore[attr-defined]
+#: Camera stats that hold histograms (arrays), kept out of summary.json and the experiments' JSON.
+HISTOGRAM_STATS = ("learned_reference", "identity_reference")
 
 
-def _hs_identity(vision_config: object | None) -> bool:
-    """Whether ``auto`` with value bins reads the identity in H-S (``VisionConfig.auto_identity``; None: the
-    default)."""
+def _auto_learning(vision_config: object | None) -> tuple[bool, bool]:
+    """(value bins, H-S identity): whether ``--target-shoes auto`` learns value bins
+    (``VisionConfig.auto_value_bins``) and, with them, reads the identity in H-S (``auto_identity``); None: the
+    defaults."""
     from fusetrack.vision.frontend import VisionConfig
 
     cfg = vision_config if vision_config is not None else VisionConfig()
-    return getattr(cfg, "auto_identity", "value_bins") == "hs"
+    value = bool(cfg.auto_value_bins)  # type: ignore[attr-defined]
+    return value, value and cfg.auto_identity == "hs"  # type: ignore[attr-defined]
 
 
 def _camera_step(
@@ -610,7 +609,7 @@ def _camera_step(
             if target is None or target.state != CONFIRMED:
                 _count(cam, "frames_before_shoe_model")
                 return None
-            value = _auto_value_bins(cam.setup.vision_config)
+            value, hs_identity = _auto_learning(cam.setup.vision_config)
             ref = learn_shoes_at(pixels, world_T_camera, target.position, cam.info.K, cam.info.D,  # type: ignore[union-attr]
                                  value=value)
             if ref is None:
@@ -619,7 +618,7 @@ def _camera_step(
             # value bins find the shoes; the paper's H-S histogram of the same pixels reads who they are
             # (VisionConfig.auto_identity; the value row pools two people's dark shoes into one bin)
             identity = None
-            if value and _hs_identity(cam.setup.vision_config):
+            if hs_identity:
                 identity = learn_shoes_at(pixels, world_T_camera, target.position, cam.info.K,  # type: ignore[union-attr]
                                           cam.info.D, value=False)  # type: ignore[union-attr]
             candidate = VisionFrontEnd(cam.info, cam.base_T_camera, laser_in_base, ref,  # type: ignore[arg-type]

@@ -50,6 +50,7 @@ from fusetrack.outputs import (
     progress_bar,
 )
 from fusetrack.pipeline import (
+    HISTOGRAM_STATS,
     CameraSetup,
     PipelineStep,
     find_camera_topics,
@@ -293,7 +294,7 @@ CAMERA_ONLY_FILTERS = ("VPF",)
 def _camera_summary(stats: dict | None, n_steps: int, wanted: bool) -> dict:
     if stats is None:
         return {"status": "off: --no-camera" if not wanted else "off: the log has no image topic"}
-    out = {k: v for k, v in stats.items() if k not in ("learned_reference", "identity_reference")}
+    out = {k: v for k, v in stats.items() if k not in HISTOGRAM_STATS}
     out["tracker_steps"] = n_steps
     return out
 

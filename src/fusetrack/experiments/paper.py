@@ -56,7 +56,7 @@ from fusetrack.evaluation.simulated import (
 )
 from fusetrack.experiments.filters_eval import PAPER
 from fusetrack.filters.base import CAMERA, LASER
-from fusetrack.pipeline import FILTER_SENSORS, PipelineStep, run_pipeline, tracker_sensors
+from fusetrack.pipeline import FILTER_SENSORS, HISTOGRAM_STATS, PipelineStep, run_pipeline, tracker_sensors
 from fusetrack.tracking.tracker import Tracker, TrackerConfig
 
 PARTICLE_FILTERS = ("LPF", "VPF", "FPF", "BF")
@@ -201,7 +201,7 @@ def run_once(task: dict) -> dict:
     reader.close()
     out: dict[str, Any] = {"scenario": scenario, "seed": seed, "duration_s": duration_s, "wall_s": round(wall, 2),
                            "members": {}, "camera": {k: v for k, v in (stats.get("camera") or {}).items()
-                                                     if k not in ("learned_reference", "identity_reference")}}
+                                                     if k not in HISTOGRAM_STATS}}
     n_people = truth.people.shape[1]
     for k, m in enumerate(members):
         _, est, tru, err, scores = score_target_track(stamps, estimates[k], truths, n_people, truth.stamps_ns[0],
